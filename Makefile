@@ -1,0 +1,37 @@
+# The README's two set-up commands. Both create .venv when it is absent and
+# install the project into it, so a fresh machine needs only python3.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: run test lint sim screenshot clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(STAMP): $(BIN)/python pyproject.toml
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/gripsight
+
+test: $(STAMP)
+	QT_QPA_PLATFORM=offscreen $(BIN)/python -m pytest -q
+	$(BIN)/lint-imports
+	$(BIN)/ruff check app widgets services tests benchmarks
+
+lint: $(STAMP)
+	$(BIN)/lint-imports
+	$(BIN)/ruff check app widgets services tests benchmarks
+
+sim: $(STAMP)
+	$(BIN)/gripsight sim
+
+screenshot: $(STAMP)
+	xvfb-run -a $(BIN)/gripsight screenshot --out console.png
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache
