@@ -164,7 +164,7 @@ def describe() -> list[FieldInfo]:
     """Every field of :class:`Settings`, in declaration order, for generated UIs."""
     out = []
     for sec in dataclasses.fields(Settings):
-        for f in dataclasses.fields(sec.type):
+        for f in dataclasses.fields(sec.default_factory):
             m = f.metadata
             out.append(FieldInfo(f"{sec.name}.{f.name}", sec.name, f.name, type(f.default),
                                  f.default, m["unit"], m["description"], m["choices"],
