@@ -1,0 +1,236 @@
+"""The one place that wires: settings, the simulated cell, links, workers and widgets.
+
+    [Camera source] --Frame--> [CaptureWorker (QThread)] --latest()--> [frame timer] --> [CameraPane]
+    [JogPanel] --jog/home--> [RobotLink (QTcpSocket)] --pose--> [JogPanel]
+    [JogPanel] --open/close--> [GripperLink (QSerialPort)] --status--> [JogPanel]
+    every link / worker --log, errored--> [LogPane]
+
+Nothing outside ``app`` constructs a device.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+from PySide6 import QtCore
+
+from services.geometry import Pose
+from services.settings import Settings
+
+log = logging.getLogger("gripsight")
+
+__all__ = ["Console", "Endpoints", "resolve_endpoints"]
+
+
+@dataclass(frozen=True)
+class Endpoints:
+    """Where the console's three devices are."""
+
+    camera: str           # a source spec: index, URL, file or folder
+    robot: tuple[str, int] | None
+    gripper: str | None   # serial device name
+
+
+def resolve_endpoints(settings: Settings, sim=None) -> Endpoints:
+    """Settings name the hardware; what they leave to the simulator, ``sim`` provides."""
+    cam = settings.camera.source
+    if cam == "sim":
+        if sim is None:
+            raise ValueError("camera source is 'sim' but no simulated cell is running")
+        cam = sim.camera_url
+    robot: tuple[str, int] | None
+    if settings.robot.port:
+        robot = (settings.robot.host, settings.robot.port)
+    elif sim is not None:
+        robot = tuple(sim.robot_address)
+    else:
+        robot = None
+    gripper = settings.gripper.port or (sim.gripper_port if sim is not None else None)
+    return Endpoints(cam, robot, gripper)
+
+
+def needs_sim(settings: Settings) -> bool:
+    """True when any device is left to the simulated cell."""
+    return (settings.camera.source == "sim" or not settings.robot.port
+            or not settings.gripper.port)
+
+
+class Console(QtCore.QObject):
+    """Builds and connects the console; :meth:`shutdown` stops every thread and link."""
+
+    def __init__(self, settings: Settings, endpoints: Endpoints, *, sim=None,
+                 settings_problems: list[str] = (), parent: QtCore.QObject | None = None):
+        super().__init__(parent)
+        from services.camera.worker import start_capture, stop_capture  # noqa: F401
+        from services.gripper.link import GripperLink
+        from services.robot.link import RobotLink
+        from widgets.main_window import MainWindow
+
+        self.settings = settings
+        self.endpoints = endpoints
+        self.sim = sim
+        self.window = MainWindow(jog_step_mm=settings.robot.jog_step_mm,
+                                 force_n=settings.gripper.default_force_n)
+        self.log_pane = self.window.log_pane
+        self.pane = self.window.camera_pane
+        self.jog = self.window.jog_panel
+        self.frames_received = 0
+        self.last_pose: Pose | None = None
+        self._last_seq = -1
+        self._shut = False
+
+        # [links] robot and gripper, reached the same way for hardware and the simulator
+        self.robot = RobotLink(settings.robot, parent=self)
+        self.gripper = GripperLink(settings.gripper, parent=self)
+        for name, link in (("robot", self.robot), ("gripper", self.gripper)):
+            link.log.connect(self.log_pane.append)
+            link.protocol_error.connect(lambda m, n=name: self.log_pane.append(
+                "warning", f"{n}: {m}"))
+            link.state_changed.connect(lambda st, n=name: self._on_link_state(n, st))
+        self.robot.disconnected.connect(
+            lambda why: self.log_pane.append("error", f"robot: {why}"))
+        self.gripper.disconnected.connect(
+            lambda why: self.log_pane.append("error", f"gripper: {why}"))
+        self.robot.pose_received.connect(self._on_pose)
+        self.gripper.status_received.connect(self.jog.set_gripper_status)
+
+        # [jog panel] --requests--> [links]
+        self.jog.jog_requested.connect(self.jog_by)
+        self.jog.home_requested.connect(self.go_home)
+        self.jog.open_requested.connect(self.open_gripper)
+        self.jog.close_requested.connect(self.close_gripper)
+        self.jog.stop_requested.connect(self.emergency_stop)
+
+        # [camera] capture worker thread; the view pulls the newest frame on a timer
+        self._capture = None
+        self._frame_timer = QtCore.QTimer(self)
+        self._frame_timer.setInterval(max(5, int(1000 / (2 * settings.camera.max_fps))))
+        self._frame_timer.timeout.connect(self._pull_frame)
+
+        self.window.closing.connect(self.shutdown)
+        for p in settings_problems:
+            self.log_pane.append("warning", p)
+
+    # --- start and stop -----------------------------------------------------------------
+    def start(self) -> None:
+        from services.camera.worker import start_capture
+
+        ep = self.endpoints
+        if self.sim is not None:
+            self.log_pane.append("info", f"simulated cell running (pid {self.sim.pid}); "
+                                 f"robot {self.sim.robot_address[0]}:{self.sim.robot_address[1]}, "
+                                 f"gripper {self.sim.gripper_port}, camera {self.sim.camera_url}")
+        self.window.indicators["camera"].set_state("connecting", ep.camera)
+        self.pane.set_source(ep.camera if len(ep.camera) < 48 else "…" + ep.camera[-46:])
+        try:
+            thread, worker = start_capture(ep.camera, max_fps=self.settings.camera.max_fps)
+        except Exception as exc:  # a camera that does not open: say so, stay up
+            self._camera_error(str(exc))
+        else:
+            self._capture = (thread, worker)
+            worker.opened.connect(self._camera_opened)
+            worker.errored.connect(self._camera_error)
+        self._frame_timer.start()
+        if ep.robot is not None:
+            self.robot.connect_to(*ep.robot)
+        else:
+            self.log_pane.append("warning", "no robot configured (settings: robot.port)")
+        if ep.gripper:
+            self.gripper.open_port(ep.gripper)
+        else:
+            self.log_pane.append("warning", "no gripper configured (settings: gripper.port)")
+
+    @QtCore.Slot()
+    def shutdown(self) -> None:
+        if self._shut:
+            return
+        self._shut = True
+        from services.camera.worker import stop_capture
+
+        self._frame_timer.stop()
+        if self._capture is not None:
+            stop_capture(*self._capture)
+            self._capture = None
+        self.robot.close()
+        self.gripper.close()
+
+    # --- camera -------------------------------------------------------------------------
+    def _camera_opened(self, description: str) -> None:
+        self.window.indicators["camera"].set_state("connected", description)
+        self.pane.clear_message()
+        self.log_pane.append("info", f"camera: {description}")
+
+    def _camera_error(self, message: str) -> None:
+        self.window.indicators["camera"].set_state("error", message)
+        self.pane.show_message(f"camera: {message}")
+        self.log_pane.append("error", f"camera: {message}")
+
+    @QtCore.Slot()
+    def _pull_frame(self) -> None:
+        if self._capture is None:
+            return
+        frame = self._capture[1].latest()
+        if frame is None or frame.seq == self._last_seq:
+            return
+        self._last_seq = frame.seq
+        self.frames_received += 1
+        self.pane.set_frame(frame.image)
+        self.latest_frame = frame
+
+    def latest(self):
+        """The newest frame the console has, or None."""
+        return None if self._capture is None else self._capture[1].latest()
+
+    # --- links --------------------------------------------------------------------------
+    def _on_link_state(self, name: str, state: str) -> None:
+        shown = state if state in ("connected", "connecting", "disconnected") else "error"
+        detail = (f"{self.endpoints.robot[0]}:{self.endpoints.robot[1]}"
+                  if name == "robot" and self.endpoints.robot else (self.endpoints.gripper or ""))
+        self.window.indicators[name].set_state(shown, detail)
+        on = state == "connected"
+        if name == "robot":
+            self.jog.set_robot_enabled(on)
+        else:
+            self.jog.set_gripper_enabled(on)
+
+    def _on_pose(self, pose: Pose) -> None:
+        self.last_pose = pose
+        self.jog.set_pose(pose)
+
+    def _report(self, what: str, cmd) -> None:
+        cmd.failed.connect(lambda why: self.log_pane.append("error", f"{what} failed: {why}"))
+
+    @QtCore.Slot(str, float)
+    def jog_by(self, axis: str, delta_mm: float) -> None:
+        if self.last_pose is None:
+            self.log_pane.append("warning", "jog: the robot's pose is not known yet")
+            return
+        p = self.last_pose
+        target = Pose(p.x + (delta_mm if axis == "x" else 0.0),
+                      p.y + (delta_mm if axis == "y" else 0.0),
+                      p.z + (delta_mm if axis == "z" else 0.0), p.rx, p.ry, p.rz)
+        self.log_pane.append("info", f"jog {axis} {delta_mm:+.1f} mm")
+        self._report(f"jog {axis}", self.robot.move_linear(target, self.settings.robot.speed_mm_s))
+
+    @QtCore.Slot()
+    def go_home(self) -> None:
+        self.log_pane.append("info", "home")
+        self._report("home", self.robot.move_linear(Pose(*self.settings.robot.home_pose),
+                                                    self.settings.robot.speed_mm_s))
+
+    @QtCore.Slot()
+    def open_gripper(self) -> None:
+        self._report("open", self.gripper.open_fingers())
+
+    @QtCore.Slot(float)
+    def close_gripper(self, force_n: float) -> None:
+        self._report("close", self.gripper.close_fingers(force_n))
+
+    @QtCore.Slot()
+    def emergency_stop(self) -> None:
+        self.log_pane.append("warning", "STOP pressed: stopping robot and gripper")
+        if self.robot.state == "connected":
+            self.robot.stop()
+        if self.gripper.state == "connected":
+            self.gripper.stop_fingers()
