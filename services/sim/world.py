@@ -1,0 +1,441 @@
+"""The simulated cell's world: table, objects, chessboard target and the camera constants.
+
+Frames and units
+----------------
+* Base frame: the robot base at the origin, z up, the table top at z = 0. Millimetres
+  and degrees throughout.
+* Flange: the robot pose ``(x, y, z, rx, ry, rz)`` (see :mod:`services.geometry`).
+  Home is :data:`HOME_POSE`, flange (450, 0, 400, 180, 0, 0): its z axis points down.
+* Gripper: the finger-tip centre (the TCP) is :data:`GRIPPER_TCP_MM` along the
+  flange's +z axis; the two fingers close along the flange's **x** axis; the maximum
+  opening is :data:`GRIPPER_MAX_OPENING_MM`.
+* Camera: OpenCV frame (x right, y down, z forward) with ``T_base_cam = T_base_flange
+  @ DEFAULT_MOUNT``. :data:`DEFAULT_MOUNT` is the *true* hand-eye transform: vision
+  code must not use it (hand-eye calibration recovers it); only tests and
+  benchmarks compare against it.
+* An object's frame: origin at the centre of its bottom face, x along its short side
+  (``width_mm``), y along its long side (``length_mm``), z up; on the table its pose
+  is ``(x, y, z, yaw_deg)`` with yaw a rotation about base z.
+
+Modes: in ``"objects"`` mode the objects are on the table and the chessboard is
+hidden; in ``"calibration"`` mode (``show_chessboard(True)``) the chessboard is shown
+and the objects are hidden.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.geometry import CameraIntrinsics, Pose, invert, pose_to_matrix, rot_z
+from services.sim import textures
+
+__all__ = [
+    "HOME_POSE",
+    "DEFAULT_MOUNT",
+    "GRIPPER_TCP_MM",
+    "GRIPPER_MAX_OPENING_MM",
+    "TABLE_EXTENT_MM",
+    "VIEW_MARGIN_PX",
+    "default_intrinsics",
+    "home_camera_pose",
+    "SceneObject",
+    "Chessboard",
+    "World",
+    "WorldError",
+]
+
+HOME_POSE = Pose(450.0, 0.0, 400.0, 180.0, 0.0, 0.0)
+DEFAULT_MOUNT = pose_to_matrix(Pose(0.0, -55.0, 30.0, 1.5, -1.0, 90.0))
+DEFAULT_MOUNT.setflags(write=False)
+GRIPPER_TCP_MM = 140.0
+GRIPPER_MAX_OPENING_MM = 85.0
+#: The table top rectangle in the base frame: (x_min, x_max, y_min, y_max), mm.
+TABLE_EXTENT_MM = (100.0, 1000.0, -500.0, 500.0)
+#: Objects of ``World.random`` lie this many pixels inside the home view, at least.
+VIEW_MARGIN_PX = 15.0
+#: Required gap between two objects' footprints in ``World.random``, mm.
+MIN_GAP_MM = 10.0
+
+MODES = ("objects", "calibration")
+
+
+class WorldError(ValueError):
+    """A request the world cannot honour (unknown object, bad value); says what arrived."""
+
+
+def default_intrinsics() -> CameraIntrinsics:
+    """The simulated camera's true intrinsics (640 x 480, mild barrel distortion)."""
+    return CameraIntrinsics(fx=812.0, fy=810.0, cx=323.5, cy=236.8, width=640, height=480,
+                            dist=(-0.08, 0.02, 0.0, 0.0, 0.0))
+
+
+def home_camera_pose(mount: np.ndarray = DEFAULT_MOUNT) -> np.ndarray:
+    """(4, 4) ``T_base_cam`` with the flange at :data:`HOME_POSE`."""
+    return pose_to_matrix(HOME_POSE) @ np.asarray(mount, dtype=float)
+
+
+# --- catalogue: product artwork is fixed per kind of object, positions vary per scene ----
+
+@dataclass(frozen=True)
+class _Kind:
+    name: str
+    colour: str
+    bgr: tuple[int, int, int]
+    size_mm: tuple[float, float, float]  # width (short), length (long), height
+    print_seed: int
+
+
+_CLIP_SIZE = (32.0, 64.0, 12.0)
+_CLIP_PRINT_SEED = 1001
+_CLIPS = (
+    _Kind("yellow_clip", "yellow", (40, 215, 240), _CLIP_SIZE, _CLIP_PRINT_SEED),
+    _Kind("white_clip", "white", (238, 238, 238), _CLIP_SIZE, _CLIP_PRINT_SEED),
+)
+_DISTRACTORS = (
+    _Kind("blue_box", "blue", (200, 100, 35), (44.0, 58.0, 28.0), 2002),
+    _Kind("red_card", "red", (45, 45, 205), (48.0, 76.0, 3.0), 3003),
+    _Kind("green_tag", "green", (70, 175, 60), (30.0, 46.0, 6.0), 4004),
+    _Kind("orange_puck", "orange", (30, 135, 245), (40.0, 40.0, 15.0), 5005),
+    _Kind("purple_block", "purple", (150, 60, 125), (36.0, 50.0, 20.0), 6006),
+    _Kind("cyan_strip", "cyan", (205, 200, 45), (24.0, 80.0, 4.0), 7007),
+)
+
+
+def _texture_for(kind: _Kind) -> np.ndarray:
+    w, l_, _ = kind.size_mm
+    grey = textures.print_pattern(kind.print_seed, int(round(w * textures.PX_PER_MM)),
+                                  int(round(l_ * textures.PX_PER_MM)))
+    tex = textures.tint(grey, kind.bgr)
+    tex.setflags(write=False)
+    return tex
+
+
+@dataclass(eq=False)
+class SceneObject:
+    """A box-shaped object with a printed top face.
+
+    ``texture`` is (H, W, 3) uint8 BGR covering the top face: texture x runs along
+    the object's x (``width_mm``), texture y along its y (``length_mm``). While
+    ``held``, the pose is ``T_flange_obj`` relative to the flange and ``x, y, z,
+    yaw_deg`` are not used.
+    """
+
+    name: str
+    colour: str
+    width_mm: float
+    length_mm: float
+    height_mm: float
+    x: float
+    y: float
+    z: float = 0.0
+    yaw_deg: float = 0.0
+    texture: np.ndarray = field(default_factory=lambda: np.full((16, 16, 3), 128, np.uint8),
+                                repr=False)
+    held: bool = False
+    T_flange_obj: np.ndarray | None = field(default=None, repr=False)
+
+    def table_matrix(self) -> np.ndarray:
+        """(4, 4) ``T_base_obj`` from the table pose (x, y, z, yaw)."""
+        t = np.eye(4)
+        t[:3, :3] = rot_z(self.yaw_deg)
+        t[:3, 3] = (self.x, self.y, self.z)
+        return t
+
+    def footprint(self, *, grow_mm: float = 0.0) -> np.ndarray:
+        """(4, 2) float64 corners of the table footprint in base x, y, grown by ``grow_mm``."""
+        hw, hl = self.width_mm / 2 + grow_mm, self.length_mm / 2 + grow_mm
+        local = np.array([[-hw, -hl], [hw, -hl], [hw, hl], [-hw, hl]])
+        r = rot_z(self.yaw_deg)[:2, :2]
+        return local @ r.T + (self.x, self.y)
+
+    def box_corners(self) -> np.ndarray:
+        """(8, 3) corners in the object frame: bottom four, then top four."""
+        hw, hl, h = self.width_mm / 2, self.length_mm / 2, self.height_mm
+        xy = np.array([[-hw, -hl], [hw, -hl], [hw, hl], [-hw, hl]])
+        return np.vstack([np.c_[xy, np.zeros(4)], np.c_[xy, np.full(4, h)]])
+
+
+@dataclass(eq=False)
+class Chessboard:
+    """The printed calibration target lying on the table.
+
+    Its frame (``T_base_board``) has its origin at the first inner corner, x along the
+    ``inner_cols`` direction, y along the ``inner_rows`` direction, z up (out of the
+    table). :meth:`object_points` gives the inner corners in that frame in OpenCV's
+    row-major order.
+    """
+
+    inner_cols: int = 9
+    inner_rows: int = 6
+    square_mm: float = 25.0
+    margin_mm: float = 12.5
+    x: float = 0.0  # board centre on the table, base frame
+    y: float = 0.0
+    yaw_deg: float = 90.0  # board x axis along base +y: the long side across the image
+
+    @property
+    def size_mm(self) -> tuple[float, float]:
+        """(along board x, along board y) outer size including the margin."""
+        return ((self.inner_cols + 1) * self.square_mm + 2 * self.margin_mm,
+                (self.inner_rows + 1) * self.square_mm + 2 * self.margin_mm)
+
+    def T_base_board(self) -> np.ndarray:
+        """(4, 4) pose of the board frame (origin at inner corner (0, 0))."""
+        t = np.eye(4)
+        t[:3, :3] = rot_z(self.yaw_deg)
+        half = np.array([(self.inner_cols - 1) * self.square_mm / 2,
+                         (self.inner_rows - 1) * self.square_mm / 2, 0.0])
+        t[:3, 3] = np.array([self.x, self.y, 0.0]) - t[:3, :3] @ half
+        return t
+
+    def T_base_face(self) -> np.ndarray:
+        """(4, 4) pose of the printed sheet's corner (texture pixel (0, 0))."""
+        off = translation_xy(-(self.square_mm + self.margin_mm), -(self.square_mm + self.margin_mm))
+        return self.T_base_board() @ off
+
+    def object_points(self) -> np.ndarray:
+        """(inner_rows * inner_cols, 3) float64 inner corners in the board frame, mm."""
+        j, i = np.mgrid[0:self.inner_rows, 0:self.inner_cols]
+        return np.c_[i.ravel() * self.square_mm, j.ravel() * self.square_mm,
+                     np.zeros(i.size)].astype(float)
+
+    def corners_base(self) -> np.ndarray:
+        """(N, 3) inner corners in the base frame."""
+        t = self.T_base_board()
+        return self.object_points() @ t[:3, :3].T + t[:3, 3]
+
+    def texture(self) -> np.ndarray:
+        """(H, W, 3) uint8 print at :data:`textures.PX_PER_MM`."""
+        sq = int(round(self.square_mm * textures.PX_PER_MM))
+        mg = int(round(self.margin_mm * textures.PX_PER_MM))
+        return textures.chessboard_texture(self.inner_cols, self.inner_rows, sq, mg)
+
+    def truth(self) -> dict:
+        return {"inner_cols": self.inner_cols, "inner_rows": self.inner_rows,
+                "square_mm": self.square_mm, "margin_mm": self.margin_mm,
+                "x": self.x, "y": self.y, "yaw_deg": self.yaw_deg,
+                "T_base_board": self.T_base_board().tolist()}
+
+
+def translation_xy(x: float, y: float) -> np.ndarray:
+    t = np.eye(4)
+    t[:2, 3] = (x, y)
+    return t
+
+
+def _view_centre_on_table(intr: CameraIntrinsics) -> tuple[float, float]:
+    """Where the home camera's principal ray meets the table (z = 0)."""
+    t = home_camera_pose()
+    d = t[:3, :3] @ np.array([0.0, 0.0, 1.0])
+    s = -t[2, 3] / d[2]
+    p = t[:3, 3] + s * d
+    return float(p[0]), float(p[1])
+
+
+def _in_home_view(obj: SceneObject, intr: CameraIntrinsics, t_cam_base: np.ndarray,
+                  margin_px: float) -> bool:
+    """All 8 box corners project inside the undistorted home image with ``margin_px``."""
+    pts = obj.box_corners() @ obj.table_matrix()[:3, :3].T + obj.table_matrix()[:3, 3]
+    pc = pts @ t_cam_base[:3, :3].T + t_cam_base[:3, 3]
+    if np.any(pc[:, 2] <= 1.0):
+        return False
+    u = intr.fx * pc[:, 0] / pc[:, 2] + intr.cx
+    v = intr.fy * pc[:, 1] / pc[:, 2] + intr.cy
+    return bool(np.all(u >= margin_px) and np.all(u <= intr.width - 1 - margin_px)
+                and np.all(v >= margin_px) and np.all(v <= intr.height - 1 - margin_px))
+
+
+def _rects_overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Separating-axis test for two convex (4, 2) quadrilaterals."""
+    for poly in (a, b):
+        for k in range(4):
+            e = poly[(k + 1) % 4] - poly[k]
+            n = np.array([-e[1], e[0]])
+            pa, pb = a @ n, b @ n
+            if pa.max() < pb.min() or pb.max() < pa.min():
+                return False
+    return True
+
+
+class World:
+    """Everything the simulated camera can see, plus the gripper's hold on objects.
+
+    Not thread-safe by itself: the :class:`services.sim.cell.Cell` guards it with one
+    lock, and renders from a :meth:`copy`.
+
+    Attributes
+    ----------
+    objects : list of SceneObject
+    chessboard : Chessboard
+    mode : {"objects", "calibration"}
+    T_base_flange : (4, 4) float64
+        The robot's current flange pose; held objects move with it.
+    version : int
+        Incremented on every change that alters the view, so renders can be cached.
+    """
+
+    def __init__(self, objects: list[SceneObject], *, chessboard: Chessboard | None = None,
+                 seed: int = 0) -> None:
+        self.objects = list(objects)
+        cx, cy = _view_centre_on_table(default_intrinsics())
+        self.chessboard = chessboard or Chessboard(x=round(cx, 1), y=round(cy, 1))
+        self.mode = "objects"
+        self.seed = seed
+        self.T_base_flange = pose_to_matrix(HOME_POSE)
+        self.version = 0
+        ext = TABLE_EXTENT_MM
+        self.table_texture = textures.table_texture(
+            12345, int(ext[1] - ext[0]), int(ext[3] - ext[2]))
+
+    # --- construction ------------------------------------------------------------------
+
+    @classmethod
+    def random(cls, seed: int, *, n_distractors: int = 3) -> World:
+        """The paper's scene: a yellow and a white clip plus ``n_distractors`` others.
+
+        Positions and yaws (0-360 deg) are drawn from ``seed`` (deterministic); all
+        objects lie fully inside the home view with a margin of
+        :data:`VIEW_MARGIN_PX` px and their footprints are at least
+        :data:`MIN_GAP_MM` apart.
+        """
+        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
+            raise WorldError(f"seed must be an integer, got {seed!r}")
+        if not 0 <= n_distractors <= len(_DISTRACTORS):
+            raise WorldError(f"n_distractors must be 0..{len(_DISTRACTORS)}, got {n_distractors!r}")
+        kinds = list(_CLIPS) + list(_DISTRACTORS[:n_distractors])
+        rng = np.random.default_rng(int(seed))
+        intr = default_intrinsics()
+        t_cam_base = invert(home_camera_pose())
+        cx, cy = _view_centre_on_table(intr)
+        # Half the footprint of the home view on the table, a bound for sampling.
+        half_u, half_v = 150.0, 115.0
+        for _attempt in range(200):
+            placed: list[SceneObject] = []
+            for kind in kinds:
+                obj = cls._make(kind, 0.0, 0.0, 0.0)
+                for _try in range(300):
+                    obj.x = float(cx + rng.uniform(-half_v, half_v))  # image v runs along base x
+                    obj.y = float(cy + rng.uniform(-half_u, half_u))
+                    obj.yaw_deg = float(rng.uniform(0.0, 360.0))
+                    if not _in_home_view(obj, intr, t_cam_base, VIEW_MARGIN_PX):
+                        continue
+                    grown = obj.footprint(grow_mm=MIN_GAP_MM / 2)
+                    if any(_rects_overlap(grown, o.footprint(grow_mm=MIN_GAP_MM / 2))
+                           for o in placed):
+                        continue
+                    placed.append(obj)
+                    break
+                else:
+                    break
+            if len(placed) == len(kinds):
+                return cls(placed, seed=int(seed))
+        raise WorldError(f"could not place {len(kinds)} objects for seed {seed}")
+
+    @staticmethod
+    def _make(kind: _Kind, x: float, y: float, yaw: float) -> SceneObject:
+        w, l_, h = kind.size_mm
+        return SceneObject(kind.name, kind.colour, w, l_, h, x, y, 0.0, yaw,
+                           texture=_texture_for(kind))
+
+    def copy(self) -> World:
+        """A snapshot: new object records, shared (read-only) textures."""
+        out = World.__new__(World)
+        out.__dict__.update(self.__dict__)
+        out.objects = [dataclasses.replace(o) for o in self.objects]
+        out.T_base_flange = self.T_base_flange.copy()
+        return out
+
+    # --- queries -----------------------------------------------------------------------
+
+    def get(self, name: str) -> SceneObject:
+        for o in self.objects:
+            if o.name == name:
+                return o
+        raise WorldError(f"no object named {name!r}; have {[o.name for o in self.objects]}")
+
+    def object_matrix(self, obj: SceneObject) -> np.ndarray:
+        """(4, 4) current ``T_base_obj`` (follows the flange while held)."""
+        if obj.held and obj.T_flange_obj is not None:
+            return self.T_base_flange @ obj.T_flange_obj
+        return obj.table_matrix()
+
+    def visible_objects(self) -> list[SceneObject]:
+        """Objects drawn in the current mode (none in calibration mode)."""
+        return [] if self.mode == "calibration" else list(self.objects)
+
+    def truth_objects(self) -> list[dict]:
+        out = []
+        for o in self.objects:
+            t = self.object_matrix(o)
+            out.append({"name": o.name, "colour": o.colour, "x": float(t[0, 3]),
+                        "y": float(t[1, 3]), "z": float(t[2, 3]),
+                        "yaw_deg": float(math.degrees(math.atan2(t[1, 0], t[0, 0])) % 360.0),
+                        "width_mm": o.width_mm, "length_mm": o.length_mm,
+                        "height_mm": o.height_mm, "held": o.held})
+        return out
+
+    # --- changes -----------------------------------------------------------------------
+
+    def _changed(self) -> None:
+        self.version += 1
+
+    def set_flange(self, t_base_flange: np.ndarray) -> None:
+        t = np.asarray(t_base_flange, dtype=float)
+        if t.shape != (4, 4) or not np.all(np.isfinite(t)):
+            raise WorldError(f"flange pose must be a finite (4, 4) transform, got {t.shape}")
+        self.T_base_flange = t.copy()
+        if any(o.held for o in self.objects):
+            self._changed()
+
+    def show_chessboard(self, show: bool) -> None:
+        """Switch to ``"calibration"`` mode (board shown, objects hidden) or back."""
+        self.set_mode("calibration" if show else "objects")
+
+    def set_mode(self, mode: str) -> None:
+        if mode not in MODES:
+            raise WorldError(f"mode must be one of {MODES}, got {mode!r}")
+        if mode != self.mode:
+            self.mode = mode
+            self._changed()
+
+    def place(self, name: str, x: float, y: float, yaw_deg: float | None = None) -> None:
+        """Put an object on the table at (x, y) (and yaw), releasing it if held."""
+        vals = [x, y] + ([] if yaw_deg is None else [yaw_deg])
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                   for v in vals):
+            raise WorldError(f"place needs finite numbers, got x={x!r} y={y!r} yaw={yaw_deg!r}")
+        o = self.get(name)
+        o.held, o.T_flange_obj = False, None
+        o.x, o.y, o.z = float(x), float(y), 0.0
+        if yaw_deg is not None:
+            o.yaw_deg = float(yaw_deg) % 360.0
+        self._changed()
+
+    def remove(self, name: str) -> None:
+        self.objects.remove(self.get(name))
+        self._changed()
+
+    def grasp(self, name: str) -> None:
+        """Attach an object to the flange where it is now."""
+        o = self.get(name)
+        if not o.held:
+            o.T_flange_obj = invert(self.T_base_flange) @ o.table_matrix()
+            o.held = True
+            self._changed()
+
+    def release(self, name: str) -> None:
+        """Let go: the object drops straight down onto the table, keeping x, y and yaw."""
+        o = self.get(name)
+        if o.held:
+            t = self.object_matrix(o)
+            o.x, o.y, o.z = float(t[0, 3]), float(t[1, 3]), 0.0
+            o.yaw_deg = math.degrees(math.atan2(t[1, 0], t[0, 0])) % 360.0
+            o.held, o.T_flange_obj = False, None
+            self._changed()
+
+    def held_objects(self) -> list[SceneObject]:
+        return [o for o in self.objects if o.held]
