@@ -27,6 +27,7 @@ Gripper -> host::
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -62,6 +63,10 @@ MAX_SENTENCE = 82  # NMEA 0183's limit, terminator included
 MAX_SEQ = 65535
 MAX_FORCE_N = 40.0
 STATES = ("OPEN", "OPENING", "CLOSING", "HOLDING", "EMPTY", "STOPPED", "FAULT")
+# A field number: optional sign, decimal digits with an optional point. Python's float()
+# also takes '1_0', 'inf', ' 1', 'nan', which the wire does not.
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+_HEX2 = re.compile(rb"[0-9A-Fa-f]{2}")
 
 
 class NakCode(IntEnum):
@@ -175,7 +180,7 @@ def checksum(body: bytes) -> int:
     """NMEA XOR checksum of ``body`` (the bytes between ``$`` and ``*``).
 
     >>> f"{checksum(b'STATUS,1'):02X}"
-    '1D'
+    '09'
     """
     c = 0
     for b in body:
@@ -196,9 +201,10 @@ def _num(v: float, what: str) -> str:
 
 
 def _frame(fields: list[str]) -> bytes:
-    body = ",".join(fields).encode("ascii")
-    if any(c in body for c in b"$*\r\n"):
-        raise BadField(f"fields may not contain $ * CR LF: {fields!r}")
+    text = ",".join(fields)
+    if not text.isascii() or any(ord(c) < 32 or c in "$*" for c in text):
+        raise BadField(f"fields must be printable ASCII without $ or *: {fields!r}")
+    body = text.encode("ascii")
     out = b"$" + body + b"*" + f"{checksum(body):02X}".encode() + b"\r\n"
     if len(out) > MAX_SENTENCE:
         raise SentenceTooLong(f"sentence longer than {MAX_SENTENCE} bytes", out)
@@ -207,6 +213,8 @@ def _frame(fields: list[str]) -> bytes:
 
 def encode(msg: Command | Reply) -> bytes:
     """Encode a command or a reply as one sentence, ``\\r\\n`` included."""
+    if not isinstance(msg, (Open, Close, QueryStatus, StopFingers, Ack, MotionDone, Status, Nak)):
+        raise TypeError(f"not a gripper message: {msg!r}")
     seq = _check_seq(msg.seq)
     if isinstance(msg, Close):
         if not (math.isfinite(msg.force_n) and 0 < msg.force_n <= MAX_FORCE_N):
@@ -221,9 +229,13 @@ def encode(msg: Command | Reply) -> bytes:
     if isinstance(msg, Status):
         if msg.state not in STATES:
             raise BadField(f"state must be one of {STATES}, got {msg.state!r}")
+        if int(msg.fault) < 0:
+            raise BadField(f"fault must be a non-negative code, got {msg.fault!r}")
         return _frame(["STA", str(seq), _num(msg.opening_mm, "opening"), _num(msg.force_n, "force"),
                        "1" if msg.held else "0", str(int(msg.fault)), msg.state])
     if isinstance(msg, Nak):
+        if int(msg.code) < 0:
+            raise BadField(f"NAK code must be non-negative, got {msg.code!r}")
         text = msg.text.replace(",", ";")
         return _frame(["NAK", str(seq), str(int(msg.code)), text])
     raise TypeError(f"not a gripper message: {msg!r}")
@@ -239,11 +251,10 @@ def _fields(sentence: bytes) -> list[str]:
     if star < 0 or len(s) - star != 3:
         raise MalformedSentence("a sentence ends with '*HH'", sentence)
     body, hh = s[1:star], s[star + 1:]
-    try:
-        want = int(hh.decode("ascii"), 16)
-    except (UnicodeDecodeError, ValueError):
-        raise MalformedSentence(f"checksum {hh!r} is not two hex digits", sentence) from None
-    if not body.isascii() or any(b < 32 for b in body) or b"$" in body:
+    if not _HEX2.fullmatch(hh):
+        raise MalformedSentence(f"checksum {hh!r} is not two hex digits", sentence)
+    want = int(hh, 16)
+    if not body.isascii() or any(b < 32 for b in body) or b"$" in body or b"*" in body:
         raise MalformedSentence("body holds bytes that are not printable ASCII", sentence)
     got = checksum(body)
     if got != want:
@@ -261,10 +272,9 @@ def _seq(tok: str, sentence: bytes) -> int:
 
 
 def _float(tok: str, what: str, sentence: bytes) -> float:
-    try:
-        v = float(tok)
-    except ValueError:
-        raise BadField(f"{what} {tok!r} is not a number", sentence) from None
+    if not _NUMBER.fullmatch(tok):
+        raise BadField(f"{what} {tok!r} is not a number", sentence)
+    v = float(tok)
     if not math.isfinite(v):
         raise BadField(f"{what} {tok!r} is not finite", sentence)
     return v
@@ -315,55 +325,69 @@ def decode_reply(sentence: bytes) -> Reply:
 
 
 class SentenceFramer:
-    """Splits a serial byte stream into sentences.
+    """Splits a serial byte stream into sentences, whatever the chunking.
 
-    Bytes before a ``$`` are line noise: they are reported once per run as a
-    :class:`MalformedSentence` and dropped. A sentence that grows past
-    :data:`MAX_SENTENCE` without a terminator is reported as :class:`SentenceTooLong`
-    and dropped. ``feed`` returns complete sentences (bytes, terminator removed) and
-    errors, in arrival order.
+    A sentence runs from ``$`` to the next ``\\n`` (one ``\\r`` before it is removed).
+    Errors, reported in arrival order among the sentences:
+
+    * bytes outside a sentence (line noise) -> one :class:`MalformedSentence` per run,
+      a run ending at ``$``, at ``\\n`` or after :data:`MAX_SENTENCE` bytes; blanks
+      between sentences are not noise;
+    * a ``$`` inside a sentence -> the cut-off sentence as a :class:`MalformedSentence`
+      ("truncated sentence"), and a new sentence starts there;
+    * a sentence longer than :data:`MAX_SENTENCE` without a terminator ->
+      :class:`SentenceTooLong`; its bytes are dropped up to the next ``\\n`` or ``$``.
+
+    ``feed`` returns complete sentences (bytes, terminator removed) and errors. The
+    result depends only on the bytes, never on how they were split into chunks.
     """
 
+    _IDLE, _IN, _DISCARD = range(3)
+
     def __init__(self) -> None:
-        self._buf = bytearray()
+        self._buf = bytearray()    # the current sentence, from its '$'
+        self._noise = bytearray()  # the current run of noise
+        self._state = self._IDLE
+
+    def _flush_noise(self, out: list) -> None:
+        junk = bytes(self._noise).strip(b" \t\r\n")
+        if junk:
+            out.append(MalformedSentence("noise on the line", junk))
+        self._noise.clear()
 
     def feed(self, data: bytes) -> list[bytes | GripperProtocolError]:
         out: list[bytes | GripperProtocolError] = []
-        self._buf.extend(data)
-        while self._buf:
-            start = self._buf.find(b"$")
-            if start < 0:
-                junk = bytes(self._buf).strip(b"\r\n")
-                if junk and b"\n" in self._buf:
-                    out.append(MalformedSentence("noise on the line", junk))
-                    self._buf.clear()
-                elif len(self._buf) > MAX_SENTENCE:
-                    out.append(MalformedSentence("noise on the line", junk))
-                    self._buf.clear()
-                elif not junk:
-                    self._buf.clear()
-                return out
-            if start > 0:
-                junk = bytes(self._buf[:start]).strip(b"\r\n")
-                if junk:
-                    out.append(MalformedSentence("noise on the line", junk))
-                del self._buf[:start]
-            nl = self._buf.find(b"\n")
-            nxt = self._buf.find(b"$", 1)
-            if nxt >= 0 and (nl < 0 or nxt < nl):
-                # a new sentence began before this one ended: this one was truncated
-                out.append(MalformedSentence("truncated sentence", bytes(self._buf[:nxt])))
-                del self._buf[:nxt]
-                continue
-            if nl < 0:
-                if len(self._buf) > MAX_SENTENCE:
+        for b in bytes(data):
+            if b == 0x24:  # '$'
+                if self._state == self._IN:
+                    out.append(MalformedSentence("truncated sentence", bytes(self._buf)))
+                elif self._state == self._IDLE:
+                    self._flush_noise(out)
+                self._buf[:] = b"$"
+                self._state = self._IN
+            elif b == 0x0A:  # '\n'
+                if self._state == self._IN:
+                    s = bytes(self._buf)
+                    out.append(s[:-1] if s.endswith(b"\r") else s)
+                elif self._state == self._IDLE:
+                    self._flush_noise(out)
+                self._buf.clear()
+                self._state = self._IDLE
+            elif self._state == self._IN:
+                self._buf.append(b)
+                # MAX_SENTENCE counts CR LF; the CR may still be in the buffer
+                if len(self._buf) > MAX_SENTENCE - 1:
                     out.append(SentenceTooLong(f"no terminator within {MAX_SENTENCE} bytes",
-                                               bytes(self._buf[:MAX_SENTENCE])))
+                                               bytes(self._buf)))
                     self._buf.clear()
-                return out
-            out.append(bytes(self._buf[:nl]).rstrip(b"\r"))
-            del self._buf[: nl + 1]
+                    self._state = self._DISCARD
+            elif self._state == self._IDLE:
+                self._noise.append(b)
+                if len(self._noise) >= MAX_SENTENCE:
+                    self._flush_noise(out)
         return out
 
     def clear(self) -> None:
         self._buf.clear()
+        self._noise.clear()
+        self._state = self._IDLE

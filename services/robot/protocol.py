@@ -21,6 +21,7 @@ Replies and events (controller -> console)::
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -53,6 +54,9 @@ __all__ = [
 
 MAX_LINE = 256
 MAX_ID = 2**31 - 1
+# A protocol number: optional sign, decimal digits with an optional point, optional
+# exponent. Python's float() also takes '1_0', 'inf', ' 1', which the wire does not.
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
 
 
 class ErrorCode(IntEnum):
@@ -155,13 +159,23 @@ def _check_id(i: int) -> int:
 
 
 def _check_text(text: str) -> str:
-    if any(c in text for c in "\r\n") or not text.isascii():
-        raise BadArgument(f"error text must be one line of ASCII, got {text!r}")
+    if not isinstance(text, str) or not text.isascii() or any(ord(c) < 32 for c in text):
+        raise BadArgument(f"error text must be one line of printable ASCII, got {text!r}")
     return text
+
+
+def _line(text: str) -> bytes:
+    out = text.encode("ascii")
+    if len(out) - 1 > MAX_LINE:
+        raise BadArgument(f"encoded line is {len(out) - 1} bytes, longer than {MAX_LINE}: "
+                          f"{out[:60]!r}...")
+    return out
 
 
 def encode_request(req: Request) -> bytes:
     """Encode a request as one ``\\n``-terminated ASCII line."""
+    if not isinstance(req, (MoveL, GetPose, Stop, Ping)):
+        raise TypeError(f"not a robot request: {req!r}")
     rid = _check_id(req.id)
     if rid == 0:
         raise BadArgument("request id 0 is reserved for controller-side errors")
@@ -172,7 +186,7 @@ def encode_request(req: Request) -> bytes:
         if req.speed <= 0:
             raise BadArgument(f"speed must be positive, got {req.speed}")
         body = " ".join(_fmt(v) for v in vals)
-        return f"{rid} MOVEL {body}\n".encode("ascii")
+        return _line(f"{rid} MOVEL {body}\n")
     if isinstance(req, GetPose):
         return f"{rid} POSE\n".encode("ascii")
     if isinstance(req, Stop):
@@ -183,7 +197,7 @@ def encode_request(req: Request) -> bytes:
 
 
 def _split(line: bytes) -> list[str]:
-    if len(line) > MAX_LINE:
+    if len(line.rstrip(b"\r\n")) > MAX_LINE:
         raise LineTooLong(f"line longer than {MAX_LINE} bytes", line)
     try:
         text = line.decode("ascii")
@@ -212,10 +226,9 @@ def _parse_floats(toks: list[str], n: int, what: str, line: bytes) -> list[float
         raise BadArgument(f"{what} takes {n} numbers, got {len(toks)}", line)
     out = []
     for t in toks:
-        try:
-            v = float(t)
-        except ValueError:
-            raise BadArgument(f"{what}: {t!r} is not a number", line) from None
+        if not _NUMBER.fullmatch(t):
+            raise BadArgument(f"{what}: {t!r} is not a number", line)
+        v = float(t)
         if not math.isfinite(v):
             raise BadArgument(f"{what}: {t!r} is not finite", line)
         out.append(v)
@@ -245,18 +258,20 @@ def decode_request(line: bytes) -> Request:
 
 def encode_reply(rep: Reply) -> bytes:
     """Encode a reply or event as one ``\\n``-terminated ASCII line."""
+    if not isinstance(rep, (Ok, Done, Error)):
+        raise TypeError(f"not a robot reply: {rep!r}")
     rid = _check_id(rep.id)
     if isinstance(rep, Ok):
         if not all(math.isfinite(v) for v in rep.values):
             raise BadArgument(f"OK values must be finite, got {rep.values}")
         tail = "".join(" " + _fmt(v) for v in rep.values)
-        return f"OK {rid}{tail}\n".encode("ascii")
+        return _line(f"OK {rid}{tail}\n")
     if isinstance(rep, Done):
         return f"DONE {rid}\n".encode("ascii")
     if isinstance(rep, Error):
         if not 0 <= int(rep.code) <= 999:
             raise BadArgument(f"error code must be 0..999, got {rep.code}")
-        return f"ERR {rid} {int(rep.code)} {_check_text(rep.text)}".rstrip().encode("ascii") + b"\n"
+        return _line(f"ERR {rid} {int(rep.code)} {_check_text(rep.text)}".rstrip() + "\n")
     raise TypeError(f"not a robot reply: {rep!r}")
 
 
@@ -301,14 +316,17 @@ class LineFramer:
         while True:
             nl = self._buf.find(b"\n")
             if nl < 0:
-                if len(self._buf) > self._max:
+                # max + 1: a full-length line's CR may arrive in a chunk before its LF
+                if len(self._buf) > self._max + 1:
                     if not self._discarding:
                         out.append(LineTooLong(f"line longer than {self._max} bytes",
                                                bytes(self._buf[:80])))
                     self._discarding = True
                     self._buf.clear()
                 return out
-            line = bytes(self._buf[:nl]).rstrip(b"\r")
+            line = bytes(self._buf[:nl])
+            if line.endswith(b"\r"):
+                line = line[:-1]
             del self._buf[: nl + 1]
             if self._discarding:
                 self._discarding = False
