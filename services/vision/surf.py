@@ -1,0 +1,788 @@
+"""SURF (Speeded-Up Robust Features), implemented from the paper, as a drop-in for
+OpenCV's ``cv2.xfeatures2d.SURF`` (which PyPI's OpenCV builds leave out as "nonfree").
+
+Reference: H. Bay, A. Ess, T. Tuytelaars, L. Van Gool, "Speeded-Up Robust Features
+(SURF)", Computer Vision and Image Understanding 110(3), 2008 (CVIU); first published as
+H. Bay, T. Tuytelaars, L. Van Gool, "SURF: Speeded Up Robust Features", ECCV 2006.
+Section numbers below refer to the CVIU paper.
+
+Only numpy and OpenCV primitives are used (``cv2.boxFilter``, ``cv2.integral``,
+``cv2.dilate``, ``cv2.remap``, ``cv2.resize`` ...); every step is a whole-image or
+all-keypoints-at-once vectorised pass, never a per-keypoint Python loop.
+
+Conventions (chosen to match OpenCV's SURF so its users need not re-tune):
+
+* Responses are computed on 0-255 intensities; each box-filter response is divided by
+  the filter's area ``L*L`` (§3.3, "normalise the filter responses with respect to
+  their size") and the detector response is ``det = Dxx*Dyy - (0.9*Dxy)**2`` (§3.2,
+  eq. (4)). ``hessian_threshold`` is compared with that ``det``.
+* Scale space as OpenCV's parameters mean it: octave ``o`` (0-based) evaluates
+  ``n_octave_layers + 2`` filters of side ``L = (9 + 6*k) * 2**o``, ``k = 0 ...
+  n_octave_layers + 1``, sampled every ``2**o`` pixels; maxima are sought in the inner
+  ``n_octave_layers`` layers (§3.3).
+* ``KeyPoint.size`` is the (interpolated) filter side ``L`` - as in OpenCV's SURF - so
+  the keypoint's scale is ``s = 1.2 * size / 9`` (§3.3: a 9x9 filter has ``s = 1.2``)
+  and its circle (diameter ``size = 7.5 s``) is what ``cv2.KeyPoint.overlap`` compares.
+* ``KeyPoint.angle`` is the dominant orientation in degrees in ``[0, 360)``, measured in
+  image coordinates (x right, y down), i.e. ``atan2(sum dy, sum dx)``; upright
+  (U-SURF) keypoints get ``angle = 0.0``.
+* ``KeyPoint.response`` is the Hessian determinant at the detected sample,
+  ``KeyPoint.octave`` the octave index, ``KeyPoint.class_id`` the sign of the
+  Laplacian (trace of the Hessian, §4.3): ``+1`` for a dark blob on a bright background,
+  ``-1`` for a bright blob on a dark one.
+* Descriptors are float32 ``(N, 64)`` (``(N, 128)`` extended), each row of unit L2 norm
+  (a row stays zero only if every Haar response in its window is zero). With no
+  keypoints an empty ``(0, 64)`` / ``(0, 128)`` float32 array is returned, where
+  OpenCV returns ``None``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+__all__ = ["Surf"]
+
+# Interpolated extrema whose offset exceeds this (in sample units, any of x, y, scale)
+# are rejected (§3.4, after Brown & Lowe 2002).
+_MAX_OFFSET = 0.5
+# Sliding orientation window (§4.1): pi/3 wide, moved in steps of 360/_ORI_BINS degrees.
+_ORI_BINS = 72
+_ORI_WINDOW = _ORI_BINS // 6
+# Haar-response maps for a wavelet of side r (full-resolution pixels) are sampled from
+# pyramid level o with r / 2**o in [_MAP_LO, 2*_MAP_LO): the map's grid is then at least
+# _MAP_LO times finer than the wavelet, and the wavelet side is rounded to whole level
+# pixels (relative error <= 1 / (2*_MAP_LO)).
+_MAP_LO = 3.0
+
+
+# ----------------------------------------------------------------------------------
+# input checking
+# ----------------------------------------------------------------------------------
+
+def _describe(a: object) -> str:
+    if isinstance(a, np.ndarray):
+        return f"dtype {a.dtype}, shape {a.shape}"
+    return f"type {type(a).__name__}"
+
+
+def _as_gray(image: object) -> np.ndarray:
+    """Return a C-contiguous uint8 (H, W) grey view/copy of ``image``; never modifies it.
+
+    Accepts uint8 (H, W), (H, W, 1), BGR (H, W, 3) and BGRA (H, W, 4).
+    """
+    if not isinstance(image, np.ndarray):
+        raise ValueError(f"image must be a numpy.ndarray of uint8, got {_describe(image)}")
+    if image.dtype != np.uint8:
+        raise ValueError(f"image must have dtype uint8, got {_describe(image)}")
+    if image.ndim == 3 and image.shape[2] in (1, 3, 4):
+        pass
+    elif image.ndim != 2:
+        raise ValueError(
+            f"image must be (H, W) grey, (H, W, 3) BGR or (H, W, 4) BGRA, got {_describe(image)}")
+    if image.shape[0] == 0 or image.shape[1] == 0:
+        raise ValueError(f"image is empty: {_describe(image)}")
+    if image.ndim == 3:
+        if image.shape[2] == 3:
+            return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        if image.shape[2] == 4:
+            return cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY)
+        image = image[:, :, 0]
+    return np.ascontiguousarray(image)
+
+
+def _check_mask(mask: object, shape: tuple[int, int]) -> np.ndarray | None:
+    if mask is None:
+        return None
+    if not isinstance(mask, np.ndarray):
+        raise ValueError(f"mask must be a numpy.ndarray of uint8 or None, got {_describe(mask)}")
+    if mask.dtype != np.uint8 or mask.ndim != 2 or mask.shape != tuple(shape):
+        raise ValueError(
+            f"mask must be uint8 of the image's shape {tuple(shape)}, got {_describe(mask)}")
+    return mask
+
+
+# ----------------------------------------------------------------------------------
+# pyramid of block-averaged images
+# ----------------------------------------------------------------------------------
+
+class _Pyramid:
+    """Level ``o`` is the image averaged over 2**o x 2**o blocks (float32, level 0 is
+    the uint8 input). Its pixel ``j`` is centred on full-resolution coordinate
+    ``2**o * j + (2**o - 1) / 2``. Box sums over block-aligned boxes are exact, so the
+    filters of octave ``o`` (sides multiple of 2**o) are evaluated on level ``o`` at
+    the octave's sampling step 2**o (§3.3).
+    """
+
+    def __init__(self, gray: np.ndarray):
+        self.levels: list[np.ndarray] = [gray]
+
+    def level(self, o: int) -> np.ndarray | None:
+        while len(self.levels) <= o:
+            prev = self.levels[-1]
+            h, w = prev.shape[0] // 2, prev.shape[1] // 2
+            if h < 1 or w < 1:
+                return None
+            src = prev[: 2 * h, : 2 * w]
+            if src.dtype != np.float32:
+                src = src.astype(np.float32)
+            self.levels.append(cv2.resize(src, (w, h), interpolation=cv2.INTER_AREA))
+        return self.levels[o]
+
+    def max_level(self) -> int:
+        o = len(self.levels) - 1
+        while self.level(o + 1) is not None:
+            o += 1
+        return o
+
+
+# ----------------------------------------------------------------------------------
+# detector: Fast-Hessian (§3)
+# ----------------------------------------------------------------------------------
+
+def _hessian_layers(img: np.ndarray, n_layers: int) -> list[np.ndarray]:
+    """Determinant-of-Hessian responses of one octave (§3.2-§3.3).
+
+    Parameters
+    ----------
+    img : ndarray, uint8 or float32, (h, w)
+        The octave's pyramid level (integral-image box sums are computed with
+        ``cv2.boxFilter``, which is a running box sum: O(1) per pixel and filter, §3.1
+        eq. (1)).
+    n_layers : int
+        Number of filters, ``n_octave_layers + 2``. Filter ``k`` has side
+        ``L = 9 + 6k`` level pixels, lobes of ``l0 = L / 3`` and cross-lobe width
+        ``2*l0 - 1``; Dxy has four ``l0 x l0`` lobes around a one-pixel gap (fig. 1 & 3).
+
+    Returns
+    -------
+    list of ndarray, float32, (h, w)
+        ``det = (Dxx*Dyy - (0.9*Dxy)**2) / L**4`` per layer (eq. (4), responses normalised
+        by the filter area).  Values where the filter leaves the image use replicated
+        border pixels; the caller ignores them.
+    """
+    h, w = img.shape
+    pad = (9 + 6 * (n_layers - 1)) // 2
+    imgp = cv2.copyMakeBorder(img, pad, pad, pad, pad, cv2.BORDER_REPLICATE)
+    inner = (slice(pad, pad + h), slice(pad, pad + w))
+    out = []
+    bt = cv2.BORDER_REPLICATE
+    for k in range(n_layers):
+        L = 9 + 6 * k
+        l0 = L // 3
+        wd = 2 * l0 - 1
+        big = cv2.boxFilter(imgp, cv2.CV_32F, (L, wd), normalize=False, borderType=bt)
+        mid = cv2.boxFilter(imgp, cv2.CV_32F, (l0, wd), normalize=False, borderType=bt)
+        dxx = cv2.scaleAdd(mid[inner], -3.0, big[inner])
+        big = cv2.boxFilter(imgp, cv2.CV_32F, (wd, L), normalize=False, borderType=bt)
+        mid = cv2.boxFilter(imgp, cv2.CV_32F, (wd, l0), normalize=False, borderType=bt)
+        dyy = cv2.scaleAdd(mid[inner], -3.0, big[inner])
+        b = cv2.boxFilter(imgp, cv2.CV_32F, (l0, l0), normalize=False, borderType=bt)
+        d = (l0 + 1) // 2
+        lo = slice(pad - d, pad - d + h), slice(pad - d, pad - d + w)
+        hi = slice(pad + d, pad + d + h), slice(pad + d, pad + d + w)
+        dxy = cv2.add(b[lo[0], lo[1]], b[hi[0], hi[1]])
+        dxy = cv2.subtract(dxy, b[lo[0], hi[1]])
+        dxy = cv2.subtract(dxy, b[hi[0], lo[1]])
+        # each box's sum is divided by that box's own area (as OpenCV's SURF does)
+        det = cv2.multiply(dxx, dyy, scale=1.0 / float(l0 * wd) ** 2)
+        det = cv2.scaleAdd(cv2.multiply(dxy, dxy, scale=1.0 / float(l0 * l0) ** 2), -0.81, det)
+        out.append(det)
+    return out
+
+
+def _trace_sign(img: np.ndarray, xs: np.ndarray, ys: np.ndarray, L: np.ndarray) -> np.ndarray:
+    """Sign of the Laplacian ``Dxx + Dyy`` (§4.3) at integer level positions, from the
+    integral image (§3.1). Returns int32 +1 (dark blob) / -1 (bright blob)."""
+    ii = cv2.integral(img, sdepth=cv2.CV_64F)
+    h, w = img.shape
+
+    def box(x0, y0, x1, y1):  # inclusive pixel ranges, clipped to the image
+        x0 = np.clip(x0, 0, w)
+        x1 = np.clip(x1 + 1, 0, w)
+        y0 = np.clip(y0, 0, h)
+        y1 = np.clip(y1 + 1, 0, h)
+        return ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0]
+
+    half = (L - 1) // 2
+    l0 = L // 3
+    hl = (l0 - 1) // 2
+    hw = l0 - 1  # half of the cross-lobe width 2*l0 - 1
+    dxx = box(xs - half, ys - hw, xs + half, ys + hw) - 3 * box(xs - hl, ys - hw, xs + hl, ys + hw)
+    dyy = box(xs - hw, ys - half, xs + hw, ys + half) - 3 * box(xs - hw, ys - hl, xs + hw, ys + hl)
+    return np.where(dxx + dyy > 0, 1, -1).astype(np.int32)
+
+
+@dataclass
+class _Points:
+    """Keypoints as parallel arrays (full-resolution coordinates)."""
+
+    x: np.ndarray  # float64 (N,)
+    y: np.ndarray
+    size: np.ndarray  # filter side L; scale s = 1.2 * size / 9
+    angle: np.ndarray
+    response: np.ndarray
+    octave: np.ndarray  # int
+    class_id: np.ndarray  # int
+
+    def __len__(self) -> int:
+        return int(self.x.shape[0])
+
+    def take(self, idx) -> _Points:
+        return _Points(*(getattr(self, f)[idx] for f in
+                         ("x", "y", "size", "angle", "response", "octave", "class_id")))
+
+    @staticmethod
+    def concat(parts: list[_Points]) -> _Points:
+        if not parts:
+            e = np.zeros(0)
+            ei = np.zeros(0, np.int32)
+            return _Points(e, e, e, e, e, ei, ei)
+        return _Points(*(np.concatenate([getattr(p, f) for p in parts]) for f in
+                         ("x", "y", "size", "angle", "response", "octave", "class_id")))
+
+    def to_keypoints(self) -> tuple[cv2.KeyPoint, ...]:
+        KP = cv2.KeyPoint
+        return tuple(KP(x, y, s, a, r, o, c) for x, y, s, a, r, o, c in zip(
+            self.x.tolist(), self.y.tolist(), self.size.tolist(), self.angle.tolist(),
+            self.response.tolist(), self.octave.tolist(), self.class_id.tolist(), strict=True))
+
+    @staticmethod
+    def from_keypoints(kps) -> _Points:
+        n = len(kps)
+        a = np.empty((n, 5))
+        oc = np.empty((n, 2), np.int64)
+        for i, kp in enumerate(kps):
+            if not isinstance(kp, cv2.KeyPoint):
+                raise ValueError(f"keypoints must be cv2.KeyPoint, item {i} is {type(kp).__name__}")
+            a[i] = (kp.pt[0], kp.pt[1], kp.size, kp.angle, kp.response)
+            oc[i] = (kp.octave, kp.class_id)
+        return _Points(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], oc[:, 0], oc[:, 1])
+
+
+def _detect_octave(img: np.ndarray, o: int, n_octave_layers: int, threshold: float) -> _Points:
+    """Find, in one octave, the scale-space maxima of det (§3.4): 3x3x3 non-maximum
+    suppression (``cv2.dilate`` per layer, compared with the neighbouring layers),
+    threshold on det, then the quadratic (Taylor) interpolation of position and scale of
+    Brown & Lowe (§3.4): offset = -H^-1 g from finite differences."""
+    h, w = img.shape
+    dets = _hessian_layers(img, n_octave_layers + 2)
+    kern = np.ones((3, 3), np.uint8)
+    thr = np.nextafter(np.float32(threshold), np.float32(np.inf))
+    parts = []
+    g = 2 ** o
+    for k in range(1, n_octave_layers + 1):
+        margin = (9 + 6 * (k + 1)) // 2 + 1
+        if h <= 2 * margin or w <= 2 * margin:
+            continue
+        r = (slice(margin - 1, h - margin + 1), slice(margin - 1, w - margin + 1))
+        m3 = cv2.max(cv2.max(dets[k - 1][r], dets[k][r]), dets[k + 1][r])
+        m3 = cv2.dilate(m3, kern, borderType=cv2.BORDER_REPLICATE)
+        c = dets[k][r]
+        ok = c >= cv2.max(m3, float(thr))
+        ok = ok[1:-1, 1:-1]
+        yy, xx = np.nonzero(ok)
+        if yy.size == 0:
+            continue
+        yy = yy + margin
+        xx = xx + margin
+        # 27-neighbourhood values, gathered by flat index
+        base = yy * w + xx
+        v = np.empty((3, 3, 3, yy.size), np.float64)
+        for dl in range(3):
+            flat = dets[k - 1 + dl].ravel()
+            for dy in range(3):
+                for dx in range(3):
+                    v[dl, dy, dx] = flat[base + (dy - 1) * w + (dx - 1)]
+        c0 = v[1, 1, 1]
+        gx = (v[1, 1, 2] - v[1, 1, 0]) * 0.5
+        gy = (v[1, 2, 1] - v[1, 0, 1]) * 0.5
+        gs = (v[2, 1, 1] - v[0, 1, 1]) * 0.5
+        hxx = v[1, 1, 2] + v[1, 1, 0] - 2 * c0
+        hyy = v[1, 2, 1] + v[1, 0, 1] - 2 * c0
+        hss = v[2, 1, 1] + v[0, 1, 1] - 2 * c0
+        hxy = (v[1, 2, 2] - v[1, 2, 0] - v[1, 0, 2] + v[1, 0, 0]) * 0.25
+        hxs = (v[2, 1, 2] - v[2, 1, 0] - v[0, 1, 2] + v[0, 1, 0]) * 0.25
+        hys = (v[2, 2, 1] - v[2, 0, 1] - v[0, 2, 1] + v[0, 0, 1]) * 0.25
+        # solve H d = -g by Cramer's rule, vectorised
+        a11, a12, a13, a22, a23, a33 = hxx, hxy, hxs, hyy, hys, hss
+        c11 = a22 * a33 - a23 * a23
+        c12 = a13 * a23 - a12 * a33
+        c13 = a12 * a23 - a13 * a22
+        c22 = a11 * a33 - a13 * a13
+        c23 = a12 * a13 - a11 * a23
+        c33 = a11 * a22 - a12 * a12
+        dt = a11 * c11 + a12 * c12 + a13 * c13
+        good = np.abs(dt) > 1e-30
+        dt = np.where(good, dt, 1.0)
+        ox = -(c11 * gx + c12 * gy + c13 * gs) / dt
+        oy = -(c12 * gx + c22 * gy + c23 * gs) / dt
+        os_ = -(c13 * gx + c23 * gy + c33 * gs) / dt
+        good &= (np.abs(ox) <= _MAX_OFFSET) & (np.abs(oy) <= _MAX_OFFSET) & (np.abs(os_) <= _MAX_OFFSET)
+        if not good.any():
+            continue
+        xx, yy, ox, oy, os_, c0 = xx[good], yy[good], ox[good], oy[good], os_[good], c0[good]
+        cls = _trace_sign(img, xx, yy, np.full(xx.shape, 9 + 6 * k))
+        n = xx.size
+        parts.append(_Points(
+            x=g * (xx + ox) + (g - 1) * 0.5,
+            y=g * (yy + oy) + (g - 1) * 0.5,
+            size=(9.0 + 6.0 * (k + os_)) * g,
+            angle=np.zeros(n),
+            response=c0,
+            octave=np.full(n, o, np.int64),
+            class_id=cls.astype(np.int64),
+        ))
+    return _Points.concat(parts)
+
+
+# ----------------------------------------------------------------------------------
+# Haar-wavelet response maps, sampled with cv2.remap (§4)
+# ----------------------------------------------------------------------------------
+
+class _HaarMaps:
+    """Whole-level Haar wavelet responses dx, dy (§4: "Haar wavelet responses in x and
+    y direction", computed from box sums, §3.1) for a wavelet of side ``h`` level
+    pixels, cached per (level, h) and sampled at arbitrary sub-pixel positions with
+    bilinear ``cv2.remap``. dx is (right half - left half), dy (lower - upper)."""
+
+    def __init__(self, pyr: _Pyramid):
+        self.pyr = pyr
+        self.cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, float]] = {}
+
+    def get(self, o: int, hsz: int) -> tuple[np.ndarray, np.ndarray, float]:
+        """Return ``(dx, dy, origin)``: map index ``(i, j)`` lies at level coordinates
+        ``(j + origin, i + origin)``."""
+        key = (o, hsz)
+        hit = self.cache.get(key)
+        if hit is not None:
+            return hit
+        img = self.pyr.level(o)
+        m = hsz // 2
+        pad = m + 1
+        imgp = cv2.copyMakeBorder(img, pad, pad, pad, pad, cv2.BORDER_REPLICATE)
+        hp, wp = imgp.shape
+        bt = cv2.BORDER_REPLICATE
+        if hsz % 2 == 0:
+            # centres on pixel corners: x + 0.5 integer
+            b = cv2.boxFilter(imgp, cv2.CV_32F, (m, hsz), anchor=(0, m), normalize=False, borderType=bt)
+            dx = cv2.subtract(b[m:, m:], b[m:, :wp - m])
+            b = cv2.boxFilter(imgp, cv2.CV_32F, (hsz, m), anchor=(m, 0), normalize=False, borderType=bt)
+            dy = cv2.subtract(b[m:, m:], b[:hp - m, m:])
+            origin = m - pad - 0.5
+        else:
+            # centres on pixel centres; the central column/row cancels out
+            b = cv2.boxFilter(imgp, cv2.CV_32F, (m, hsz), anchor=(0, m), normalize=False, borderType=bt)
+            dx = cv2.subtract(b[m:hp - 1, m + 1:], b[m:hp - 1, :wp - 1 - m])
+            b = cv2.boxFilter(imgp, cv2.CV_32F, (hsz, m), anchor=(m, 0), normalize=False, borderType=bt)
+            dy = cv2.subtract(b[m + 1:, m:wp - 1], b[:hp - 1 - m, m:wp - 1])
+            origin = float(m - pad)
+        out = (dx, dy, origin)
+        self.cache[key] = out
+        return out
+
+
+def _buckets(r: np.ndarray, max_level: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pyramid level and whole-pixel wavelet side for wavelets of side ``r`` (full-res)."""
+    with np.errstate(divide="ignore"):
+        o = np.floor(np.log2(np.maximum(r, 1e-6) / _MAP_LO))
+    o = np.clip(o, 0, max_level).astype(np.int64)
+    hsz = np.maximum(np.rint(r / (2.0 ** o)), 2).astype(np.int64)
+    return o, hsz
+
+
+def _grouped(keys: np.ndarray):
+    """Yield (key, index) per distinct key; index is a slice when the group is contiguous."""
+    if keys.size == 0:
+        return
+    uniq, first, counts = np.unique(keys, return_index=True, return_counts=True)
+    for u, f, c in zip(uniq.tolist(), first.tolist(), counts.tolist(), strict=True):
+        if np.all(keys[f:f + c] == u):
+            yield u, slice(f, f + c)
+        else:
+            yield u, np.flatnonzero(keys == u)
+
+
+def _sample(maps: _HaarMaps, o_arr, h_arr, kx, ky, s, offx, offy, rot=None):
+    """Sample dx, dy for N keypoints at M offsets each.
+
+    Parameters
+    ----------
+    kx, ky, s : ndarray (N,)
+        Keypoint centres (full-res) and scales.
+    offx, offy : ndarray float32 (M,)
+        Sample offsets in units of s, in the keypoint frame.
+    rot : (cos, sin) ndarrays (N,) or None
+        Rotation of the sample grid (§4.2: "square region oriented along the
+        orientation").
+
+    Returns
+    -------
+    dx, dy : ndarray float32 (N, M), image-axis Haar responses.
+    """
+    n, mm = kx.shape[0], offx.shape[0]
+    dxo = np.empty((n, mm), np.float32)
+    dyo = np.empty((n, mm), np.float32)
+    key = o_arr * 4096 + h_arr
+    q = np.stack([np.ones(mm, np.float32), offx, offy]).astype(np.float32)  # (3, M)
+    for kk, idx in _grouped(key):
+        o, hsz = divmod(int(kk), 4096)
+        dxm, dym, origin = maps.get(o, hsz)
+        g = 2.0 ** o
+        cx = (kx[idx] - (g - 1) * 0.5) / g - origin
+        cy = (ky[idx] - (g - 1) * 0.5) / g - origin
+        sg = s[idx] / g
+        if rot is None:
+            px = np.stack([cx, sg, np.zeros_like(sg)], 1)
+            py = np.stack([cy, np.zeros_like(sg), sg], 1)
+        else:
+            c, sn = rot[0][idx] * sg, rot[1][idx] * sg
+            px = np.stack([cx, c, -sn], 1)
+            py = np.stack([cy, sn, c], 1)
+        mx = px.astype(np.float32) @ q
+        my = py.astype(np.float32) @ q
+        for a in range(0, mx.shape[0], 30000):  # remap's map size limit is SHRT_MAX
+            sl = slice(a, a + 30000)
+            rx = cv2.remap(dxm, mx[sl], my[sl], cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            ry = cv2.remap(dym, mx[sl], my[sl], cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            if isinstance(idx, slice):
+                base = idx.start + a
+                dxo[base:base + rx.shape[0]] = rx
+                dyo[base:base + rx.shape[0]] = ry
+            else:
+                dxo[idx[sl]] = rx
+                dyo[idx[sl]] = ry
+    return dxo, dyo
+
+
+# orientation sample grid (§4.1): integer steps of s within radius 6s, Gaussian sigma 2s
+_OI, _OJ = np.meshgrid(np.arange(-6, 7), np.arange(-6, 7))
+_OSEL = (_OI ** 2 + _OJ ** 2) <= 36
+_ORI_X = _OI[_OSEL].astype(np.float32)
+_ORI_Y = _OJ[_OSEL].astype(np.float32)
+_ORI_W = np.exp(-(_ORI_X ** 2 + _ORI_Y ** 2) / (2 * 2.0 ** 2)).astype(np.float32)
+
+# descriptor sample grid (§4.2): 20s window, 4x4 sub-regions of 5x5 samples spaced s,
+# Gaussian sigma 3.3s centred on the keypoint; row-major (y, then x) in the keypoint frame
+_DI = (np.arange(20, dtype=np.float32) - 9.5)
+_DESC_Y, _DESC_X = (a.ravel() for a in np.meshgrid(_DI, _DI, indexing="ij"))
+_DESC_G = np.exp(-(_DESC_X ** 2 + _DESC_Y ** 2) / (2 * 3.3 ** 2)).astype(np.float32)
+_SUB = ((np.arange(400) // 20) // 5) * 4 + (np.arange(400) % 20) // 5
+_DESC_W = np.zeros((400, 16), np.float32)
+_DESC_W[np.arange(400), _SUB] = _DESC_G
+
+
+def _orientation(maps: _HaarMaps, max_level: int, pts: _Points) -> np.ndarray:
+    """Dominant orientation (§4.1), degrees in [0, 360).
+
+    Haar responses of side 4s at the 113 sample points (spacing s) within radius 6s,
+    weighted by a Gaussian (sigma = 2s) centred on the keypoint; the response vectors are
+    summed inside a sliding angular window of pi/3 (evaluated every 360/_ORI_BINS
+    degrees through a weighted angle histogram and a circular running sum); the longest
+    sum gives the orientation.
+    """
+    n = len(pts)
+    s = pts.size * (1.2 / 9.0)
+    o, hsz = _buckets(4.0 * s, max_level)
+    dx, dy = _sample(maps, o, hsz, pts.x, pts.y, s, _ORI_X, _ORI_Y)
+    dx *= _ORI_W
+    dy *= _ORI_W
+    ang = cv2.phase(dx, dy, angleInDegrees=True)  # [0, 360]
+    b = (ang * (_ORI_BINS / 360.0)).astype(np.int64)
+    b[b >= _ORI_BINS] -= _ORI_BINS
+    b += (np.arange(n) * _ORI_BINS)[:, None]
+    hx = np.bincount(b.ravel(), dx.ravel(), n * _ORI_BINS).reshape(n, _ORI_BINS)
+    hy = np.bincount(b.ravel(), dy.ravel(), n * _ORI_BINS).reshape(n, _ORI_BINS)
+    wx = np.zeros((n, _ORI_BINS + _ORI_WINDOW))
+    wy = np.zeros((n, _ORI_BINS + _ORI_WINDOW))
+    np.cumsum(np.concatenate([hx, hx[:, :_ORI_WINDOW - 1]], 1), 1, out=wx[:, 1:])
+    np.cumsum(np.concatenate([hy, hy[:, :_ORI_WINDOW - 1]], 1), 1, out=wy[:, 1:])
+    sx = wx[:, _ORI_WINDOW:] - wx[:, :_ORI_BINS]
+    sy = wy[:, _ORI_WINDOW:] - wy[:, :_ORI_BINS]
+    best = np.argmax(sx * sx + sy * sy, axis=1)
+    r = np.arange(n)
+    a = np.degrees(np.arctan2(sy[r, best], sx[r, best]))
+    a = np.where(a < 0, a + 360.0, a)
+    return np.where(a >= 360.0, 0.0, a)
+
+
+def _descriptors(maps: _HaarMaps, max_level: int, pts: _Points, extended: bool) -> np.ndarray:
+    """SURF descriptor (§4.2), float32 (N, 64) or (N, 128), rows L2-normalised.
+
+    The 20s window, rotated to the keypoint's angle, holds 4x4 sub-regions of 5x5
+    samples; Haar responses of side 2s are sampled with one ``cv2.remap`` per
+    (pyramid level, wavelet side) bucket, rotated into the keypoint frame
+    (u along the orientation, v across), Gaussian-weighted (sigma = 3.3s) and summed per
+    sub-region with one matrix product: (sum u, sum v, sum |u|, sum |v|) per sub-region.
+    Extended (§4.2, "SURF-128"): sum u and sum |u| split by the sign of v, sum v and
+    sum |v| split by the sign of u, giving 8 values per sub-region.
+    """
+    n = len(pts)
+    dim = 128 if extended else 64
+    if n == 0:
+        return np.zeros((0, dim), np.float32)
+    s = pts.size * (1.2 / 9.0)
+    th = np.radians(pts.angle)
+    c, sn = np.cos(th), np.sin(th)
+    o, hsz = _buckets(2.0 * s, max_level)
+    dx, dy = _sample(maps, o, hsz, pts.x, pts.y, s, _DESC_X, _DESC_Y, rot=(c, sn))
+    c32 = c.astype(np.float32)[:, None]
+    s32 = sn.astype(np.float32)[:, None]
+    u = dx * c32
+    u += dy * s32
+    v = dy * c32
+    v -= dx * s32
+    if not extended:
+        buf = np.empty((4, n, 400), np.float32)
+        buf[0] = u
+        buf[1] = v
+        np.abs(u, out=buf[2])
+        np.abs(v, out=buf[3])
+        sums = buf.reshape(4 * n, 400) @ _DESC_W  # (4n, 16)
+        d = sums.reshape(4, n, 16).transpose(1, 2, 0).reshape(n, 64)
+    else:
+        vneg = v < 0
+        uneg = u < 0
+        au, av = np.abs(u), np.abs(v)
+        zero = np.float32(0)
+        buf = np.empty((8, n, 400), np.float32)
+        np.copyto(buf[0], np.where(vneg, u, zero))
+        np.subtract(u, buf[0], out=buf[1])
+        np.copyto(buf[2], np.where(vneg, au, zero))
+        np.subtract(au, buf[2], out=buf[3])
+        np.copyto(buf[4], np.where(uneg, v, zero))
+        np.subtract(v, buf[4], out=buf[5])
+        np.copyto(buf[6], np.where(uneg, av, zero))
+        np.subtract(av, buf[6], out=buf[7])
+        sums = buf.reshape(8 * n, 400) @ _DESC_W
+        d = sums.reshape(8, n, 16).transpose(1, 2, 0).reshape(n, 128)
+    d = np.ascontiguousarray(d, dtype=np.float32)
+    norm = np.sqrt(np.einsum("ij,ij->i", d, d))
+    norm[norm == 0] = 1.0
+    d /= norm[:, None]
+    return d
+
+
+# ----------------------------------------------------------------------------------
+# public class
+# ----------------------------------------------------------------------------------
+
+class Surf:
+    """SURF detector and descriptor with the interface of OpenCV's ``cv2.Feature2D``.
+
+    Parameters
+    ----------
+    hessian_threshold : float, default 100.0
+        Keep maxima with ``det(H) > hessian_threshold`` (det on 0-255 intensities,
+        area-normalised responses, as OpenCV). Finite, >= 0.
+    n_octaves : int, default 4
+        Number of octaves (>= 1).
+    n_octave_layers : int, default 3
+        Layers per octave in which maxima are sought (>= 1); ``n_octave_layers + 2``
+        filters are evaluated per octave.
+    extended : bool, default False
+        128-element descriptors instead of 64.
+    upright : bool, default False
+        U-SURF: no orientation assignment; every keypoint gets ``angle = 0.0``.
+
+    Raises
+    ------
+    ValueError
+        On a negative or non-finite threshold or counts < 1.
+    """
+
+    def __init__(self, hessian_threshold: float = 100.0, n_octaves: int = 4,
+                 n_octave_layers: int = 3, extended: bool = False, upright: bool = False):
+        self.setHessianThreshold(hessian_threshold)
+        self.setNOctaves(n_octaves)
+        self.setNOctaveLayers(n_octave_layers)
+        self.setExtended(extended)
+        self.setUpright(upright)
+        self.last_timing: dict[str, float] = {}
+
+    # ----- parameters --------------------------------------------------------------
+    def getHessianThreshold(self) -> float:
+        return self._threshold
+
+    def setHessianThreshold(self, value: float) -> None:
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"hessian_threshold must be a finite number >= 0, got {value!r}") from None
+        if not math.isfinite(v) or v < 0:
+            raise ValueError(f"hessian_threshold must be a finite number >= 0, got {value!r}")
+        self._threshold = v
+
+    @staticmethod
+    def _count(name: str, value) -> int:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        return int(value)
+
+    def getNOctaves(self) -> int:
+        return self._n_octaves
+
+    def setNOctaves(self, value: int) -> None:
+        self._n_octaves = self._count("n_octaves", value)
+
+    def getNOctaveLayers(self) -> int:
+        return self._n_layers
+
+    def setNOctaveLayers(self, value: int) -> None:
+        self._n_layers = self._count("n_octave_layers", value)
+
+    def getExtended(self) -> bool:
+        return self._extended
+
+    def setExtended(self, value: bool) -> None:
+        self._extended = bool(value)
+
+    def getUpright(self) -> bool:
+        return self._upright
+
+    def setUpright(self, value: bool) -> None:
+        self._upright = bool(value)
+
+    def descriptorSize(self) -> int:
+        """64, or 128 when extended."""
+        return 128 if self._extended else 64
+
+    def descriptorType(self) -> int:
+        """``cv2.CV_32F``."""
+        return cv2.CV_32F
+
+    def defaultNorm(self) -> int:
+        """``cv2.NORM_L2``."""
+        return cv2.NORM_L2
+
+    def getDefaultName(self) -> str:
+        return "Feature2D.SURF"
+
+    def __repr__(self) -> str:
+        return (f"Surf(hessian_threshold={self._threshold!r}, n_octaves={self._n_octaves}, "
+                f"n_octave_layers={self._n_layers}, extended={self._extended}, "
+                f"upright={self._upright})")
+
+    # ----- internals ---------------------------------------------------------------
+    def _detect_points(self, pyr: _Pyramid, mask: np.ndarray | None) -> _Points:
+        parts = []
+        for o in range(self._n_octaves):
+            lev = pyr.level(o)
+            if lev is None:
+                break
+            parts.append(_detect_octave(lev, o, self._n_layers, self._threshold))
+        pts = _Points.concat(parts)
+        if mask is not None and len(pts):
+            h, w = mask.shape
+            xi = np.clip(np.rint(pts.x).astype(np.int64), 0, w - 1)
+            yi = np.clip(np.rint(pts.y).astype(np.int64), 0, h - 1)
+            pts = pts.take(mask[yi, xi] != 0)
+        return pts
+
+    def _describe_points(self, pyr: _Pyramid, pts: _Points) -> tuple[_Points, np.ndarray]:
+        n = len(pts)
+        if n == 0:
+            return pts, np.zeros((0, self.descriptorSize()), np.float32)
+        max_level = pyr.max_level()
+        maps = _HaarMaps(pyr)
+        # sort by descriptor bucket so that each bucket is one contiguous block
+        o, hsz = _buckets(2.4 / 9.0 * pts.size, max_level)
+        order = np.argsort(o * 4096 + hsz, kind="stable")
+        sp = pts.take(order)
+        if self._upright:
+            sp.angle = np.zeros(n)
+        else:
+            sp.angle = _orientation(maps, max_level, sp)
+        desc = _descriptors(maps, max_level, sp, self._extended)
+        inv = np.empty_like(order)
+        inv[order] = np.arange(n)
+        out = sp.take(inv)
+        return out, desc[inv]
+
+    # ----- cv2.Feature2D interface ---------------------------------------------------
+    def detect(self, image: np.ndarray, mask: np.ndarray | None = None) -> tuple[cv2.KeyPoint, ...]:
+        """Detect keypoints (Fast-Hessian, §3) without orientation.
+
+        Parameters
+        ----------
+        image : ndarray uint8, (H, W), (H, W, 3) BGR or (H, W, 4) BGRA
+        mask : ndarray uint8 (H, W) or None; keypoints where it is 0 are dropped.
+
+        Returns
+        -------
+        tuple of cv2.KeyPoint (angle 0 unless oriented by ``compute``... see
+        ``detectAndCompute``). Orientation is assigned here too unless ``upright``.
+        """
+        gray = _as_gray(image)
+        mask = _check_mask(mask, gray.shape)
+        pyr = _Pyramid(gray)
+        pts = self._detect_points(pyr, mask)
+        if not self._upright and len(pts):
+            maps = _HaarMaps(pyr)
+            pts.angle = _orientation(maps, pyr.max_level(), pts)
+        return pts.to_keypoints()
+
+    def compute(self, image: np.ndarray, keypoints) -> tuple[tuple[cv2.KeyPoint, ...], np.ndarray]:
+        """Describe given keypoints (§4).
+
+        Orientation is (re)assigned (§4.1) unless ``upright``; keypoints with a
+        non-finite position or a size <= 0 are dropped.
+
+        Returns
+        -------
+        keypoints : tuple of cv2.KeyPoint, in the given order
+        descriptors : ndarray float32 (N, 64) or (N, 128)
+        """
+        gray = _as_gray(image)
+        return self._compute(_Pyramid(gray), keypoints)
+
+    def _compute(self, pyr: _Pyramid, keypoints):
+        if keypoints is None:
+            keypoints = ()
+        pts = _Points.from_keypoints(list(keypoints))
+        ok = np.isfinite(pts.x) & np.isfinite(pts.y) & np.isfinite(pts.size) & (pts.size > 0)
+        if not ok.all():
+            pts = pts.take(ok)
+        pts, desc = self._describe_points(pyr, pts)
+        return pts.to_keypoints(), desc
+
+    def detectAndCompute(self, image: np.ndarray, mask: np.ndarray | None = None,
+                         useProvidedKeypoints: bool = False, keypoints=None):
+        """Detect keypoints and compute their descriptors in one pass.
+
+        Parameters
+        ----------
+        image : ndarray uint8, (H, W), (H, W, 3) BGR or (H, W, 4) BGRA
+        mask : ndarray uint8 (H, W) or None
+        useProvidedKeypoints : bool
+            If true, describe ``keypoints`` instead of detecting (as ``compute``).
+        keypoints : sequence of cv2.KeyPoint, used only with ``useProvidedKeypoints``.
+
+        Returns
+        -------
+        keypoints : tuple of cv2.KeyPoint
+        descriptors : ndarray float32 (N, 64) or (N, 128)
+
+        Timings of the last call (seconds) are left in ``self.last_timing``
+        (``detect``, ``describe``).
+        """
+        import time
+
+        gray = _as_gray(image)
+        mask = _check_mask(mask, gray.shape)
+        pyr = _Pyramid(gray)
+        if useProvidedKeypoints:
+            return self._compute(pyr, keypoints)
+        t0 = time.perf_counter()
+        pts = self._detect_points(pyr, mask)
+        t1 = time.perf_counter()
+        pts, desc = self._describe_points(pyr, pts)
+        kps = pts.to_keypoints()
+        t2 = time.perf_counter()
+        self.last_timing = {"detect": t1 - t0, "describe": t2 - t1}
+        return kps, desc
