@@ -230,26 +230,29 @@ class Renderer:
         pts = np.round(uv * 16).astype(np.int32)
         cv2.fillConvexPoly(canvas, pts, colour, cv2.LINE_AA, shift=4)
 
-    def _draw_table(self, canvas: np.ndarray, world: World, t_cam_base: np.ndarray) -> None:
+    def _table_fills_canvas(self, t_base_cam: np.ndarray) -> bool:
+        """True when every canvas corner's ray meets the table top in front of the camera.
+
+        Rays meeting the plane in front form a convex set, so the four corners decide
+        for the whole canvas; then the table warp alone fills it and needs no mask.
+        """
+        x0, x1, y0, y1 = TABLE_EXTENT_MM
+        cw, ch = self._canvas_size
+        corners = np.array([[0, 0, 1], [cw - 1, 0, 1], [cw - 1, ch - 1, 1], [0, ch - 1, 1]], float)
+        rays = corners @ np.linalg.inv(self._k_canvas).T @ t_base_cam[:3, :3].T
+        cz = t_base_cam[2, 3]
+        if cz <= 0 or not np.all(rays[:, 2] < 0):
+            return False
+        hit = t_base_cam[:3, 3] + (-cz / rays[:, 2])[:, None] * rays
+        return bool(np.all((hit[:, 0] > x0) & (hit[:, 0] < x1)
+                           & (hit[:, 1] > y0) & (hit[:, 1] < y1)))
+
+    def _draw_table(self, canvas: np.ndarray, world: World, t_cam_base: np.ndarray,
+                    full: bool) -> None:
         x0, x1, y0, y1 = TABLE_EXTENT_MM
         face = np.eye(4)
         face[:3, 3] = (x0, y0, 0.0)
-        t_cam_face = t_cam_base @ face
-        # When every canvas corner's ray meets the table plane in front of the camera and
-        # inside the table, the warp alone fills the canvas: no mask needed.
-        cw, ch = self._canvas_size
-        corners = np.array([[0, 0, 1], [cw - 1, 0, 1], [cw - 1, ch - 1, 1], [0, ch - 1, 1]], float)
-        rays_cam = corners @ np.linalg.inv(self._k_canvas).T
-        t_base_cam = invert(t_cam_base)
-        rays = rays_cam @ t_base_cam[:3, :3].T
-        cz = t_base_cam[2, 3]
-        full = False
-        if cz > 0 and np.all(rays[:, 2] < 0):
-            s = -cz / rays[:, 2]
-            hit = t_base_cam[:3, 3] + s[:, None] * rays
-            full = bool(np.all((hit[:, 0] > x0) & (hit[:, 0] < x1)
-                               & (hit[:, 1] > y0) & (hit[:, 1] < y1)))
-        self._draw_textured(canvas, t_cam_face, x1 - x0, y1 - y0, world.table_texture,
+        self._draw_textured(canvas, t_cam_base @ face, x1 - x0, y1 - y0, world.table_texture,
                             full_frame=full)
 
     def _side_colour_of(self, obj: SceneObject) -> tuple[float, float, float]:
@@ -275,7 +278,7 @@ class Renderer:
                 f = np.eye(4)
                 f[:3, 0] = (ex, ey, 0.0)
                 f[:3, 1] = (0.0, 0.0, 1.0)
-                f[:3, 2] = np.cross(f[:3, 0], f[:3, 1])
+                f[:3, 2] = (ey, -ex, 0.0)  # x cross y: the outward normal
                 f[:3, 3] = (ox, oy, 0.0)
                 self._draw_flat(canvas, t_cam_obj @ f, length, h, col)
         top = np.eye(4)
@@ -297,15 +300,16 @@ class Renderer:
         if not isinstance(world, World):
             raise RenderError(f"world must be a World, got {type(world).__name__}")
         held = [world.object_matrix(o).tobytes() for o in world.held_objects()]
-        key = (id(world.table_texture), world.version, world.mode, t_base_cam.tobytes(),
-               tuple(held), tuple(id(o) for o in world.objects))
+        key = (world.uid, world.version, world.mode, t_base_cam.tobytes(), tuple(held))
         if key == self._cache_key and self._cache_clean is not None:
             return self._cache_clean
         t_cam_base = invert(t_base_cam)
         cw, ch = self._canvas_size
         canvas = np.empty((ch, cw, 3), np.uint8)
-        canvas[...] = _FLOOR_BGR
-        self._draw_table(canvas, world, t_cam_base)
+        full = self._table_fills_canvas(t_base_cam)
+        if not full:
+            canvas[...] = _FLOOR_BGR
+        self._draw_table(canvas, world, t_cam_base, full)
         if world.mode == "calibration":
             self._draw_chessboard(canvas, world, t_cam_base)
         cam = t_base_cam[:3, 3]

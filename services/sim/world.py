@@ -25,6 +25,7 @@ and the objects are hidden.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -61,6 +62,7 @@ VIEW_MARGIN_PX = 15.0
 MIN_GAP_MM = 10.0
 
 MODES = ("objects", "calibration")
+_WORLD_IDS = itertools.count(1)
 
 
 class WorldError(ValueError):
@@ -276,6 +278,8 @@ class World:
         The robot's current flange pose; held objects move with it.
     version : int
         Incremented on every change that alters the view, so renders can be cached.
+    uid : int
+        Identity of the scene, shared by its copies (``(uid, version)`` names a state).
     """
 
     def __init__(self, objects: list[SceneObject], *, chessboard: Chessboard | None = None,
@@ -287,6 +291,7 @@ class World:
         self.seed = seed
         self.T_base_flange = pose_to_matrix(HOME_POSE)
         self.version = 0
+        self.uid = next(_WORLD_IDS)  # copies share it; a new scene gets a new one
         ext = TABLE_EXTENT_MM
         self.table_texture = textures.table_texture(
             12345, int(ext[1] - ext[0]), int(ext[3] - ext[2]))
@@ -380,8 +385,11 @@ class World:
 
     # --- changes -----------------------------------------------------------------------
 
-    def _changed(self) -> None:
+    def touch(self) -> None:
+        """Mark the view as changed (call after editing objects' fields directly)."""
         self.version += 1
+
+    _changed = touch
 
     def set_flange(self, t_base_flange: np.ndarray) -> None:
         t = np.asarray(t_base_flange, dtype=float)

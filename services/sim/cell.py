@@ -1,0 +1,171 @@
+"""The simulated cell: one world, a robot controller, a gripper, a camera and a control port.
+
+All shared state (the world, the robot's motion, the gripper model) is guarded by one
+re-entrant lock, :attr:`Cell.lock`. Renders are made from a copy of the world taken
+under the lock, so the camera never holds it while drawing.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+import numpy as np
+
+from services.geometry import Pose, matrix_to_pose, pose_to_matrix
+from services.sim.camera_server import CameraServer
+from services.sim.control import ControlServer
+from services.sim.gripper_sim import GripperSim
+from services.sim.robot_server import RobotServer
+from services.sim.world import DEFAULT_MOUNT, GRIPPER_TCP_MM, HOME_POSE, World, default_intrinsics
+
+__all__ = ["Cell", "CellError"]
+
+log = logging.getLogger("gripsight.sim")
+
+
+class CellError(ValueError):
+    """A control request the cell cannot honour; the message says what arrived."""
+
+
+class Cell:
+    """Owns the world and the four servers.
+
+    Parameters
+    ----------
+    seed : int
+        Scene seed (:meth:`World.random`); also seeds the sensor noise.
+    fps : float
+        Camera frame rate.
+    host : str
+        Interface every server binds to (loopback by default).
+    robot_port, camera_port, control_port : int
+        0 picks an ephemeral port.
+    n_distractors : int
+        Objects besides the two clips.
+    """
+
+    def __init__(self, seed: int = 1, *, fps: float = 25.0, host: str = "127.0.0.1",
+                 robot_port: int = 0, camera_port: int = 0, control_port: int = 0,
+                 n_distractors: int = 3) -> None:
+        self.lock = threading.RLock()
+        self.seed = int(seed)
+        self.world = World.random(self.seed, n_distractors=n_distractors)
+        self.world.set_flange(pose_to_matrix(HOME_POSE))
+        self.robot = RobotServer(self, host=host, port=robot_port)
+        self.gripper = GripperSim(self)
+        self.camera = CameraServer(self, host=host, port=camera_port, fps=fps, seed=self.seed)
+        self.control = ControlServer(self, host=host, port=control_port)
+        self.started_at = time.monotonic()
+        self._started = False
+
+    # --- life cycle --------------------------------------------------------------------
+
+    def start(self) -> None:
+        self.robot.start()
+        self.gripper.start()
+        self.camera.start()
+        self.control.start()
+        self._started = True
+
+    def stop(self) -> None:
+        """Stop every server and thread (idempotent)."""
+        if not self._started:
+            self.gripper.stop()
+            self.camera.stop()
+            return
+        self._started = False
+        for part in (self.control, self.camera, self.robot, self.gripper):
+            try:
+                part.stop()
+            except Exception:
+                log.exception("stopping %s failed", type(part).__name__)
+
+    def __enter__(self) -> Cell:
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def endpoints(self) -> dict:
+        """What a client needs to reach the cell (the ``--ready-json`` line)."""
+        return {"robot": [self.robot.host, self.robot.port], "camera": self.camera.url,
+                "gripper": self.gripper.port, "control": [self.control.host, self.control.port]}
+
+    # --- ground truth ------------------------------------------------------------------
+
+    def truth(self) -> dict:
+        intr = default_intrinsics()
+        with self.lock:
+            w = self.world
+            flange = matrix_to_pose(w.T_base_flange).as_tuple()
+            cb = w.chessboard.truth()
+            cb["shown"] = w.mode == "calibration"
+            cb["corners_base"] = w.chessboard.corners_base().tolist()
+            return {
+                "ok": True,
+                "flange": list(flange),
+                "moving": self.robot.moving,
+                "robot_server_up": self.robot.up,
+                "mount": np.asarray(DEFAULT_MOUNT).tolist(),
+                "tcp_mm": GRIPPER_TCP_MM,
+                "intrinsics": {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy,
+                               "width": intr.width, "height": intr.height,
+                               "dist": list(intr.dist)},
+                "objects": w.truth_objects(),
+                "gripper": self.gripper.status(),
+                "chessboard": cb,
+                "mode": w.mode,
+                "seed": w.seed,
+                "time": time.time(),
+                "monotonic": time.monotonic(),
+            }
+
+    def stats(self) -> dict:
+        return {"ok": True, "camera": self.camera.stats(),
+                "uptime_s": round(time.monotonic() - self.started_at, 3),
+                "gripper_dropped_bytes": self.gripper.dropped_bytes}
+
+    # --- test set-up -------------------------------------------------------------------
+
+    def new_scene(self, seed: int, *, n_distractors: int = 3) -> None:
+        """Re-randomise the objects; the gripper is reset open and empty; mode is kept."""
+        world = World.random(seed, n_distractors=n_distractors)
+        with self.lock:
+            world.set_flange(self.world.T_base_flange)
+            world.set_mode(self.world.mode)
+            self.world = world
+            self.gripper.reset()
+        log.info("new scene, seed %d", seed)
+
+    def _forget_if_held(self, name: str) -> None:
+        if self.gripper.held is not None and self.gripper.held.name == name:
+            self.gripper.lose_object()
+
+    def place(self, name: str, x: float, y: float, yaw_deg: float | None = None) -> None:
+        with self.lock:
+            self._forget_if_held(name)
+            self.world.place(name, x, y, yaw_deg)
+
+    def remove(self, name: str) -> None:
+        with self.lock:
+            self._forget_if_held(name)
+            self.world.remove(name)
+
+    def set_mode(self, mode: str) -> None:
+        with self.lock:
+            self.world.set_mode(mode)
+
+    def teleport(self, pose: Pose, *, why: str = "teleported (control port)") -> None:
+        self.robot.teleport(pose_to_matrix(pose), why=why)
+
+    def home(self) -> None:
+        self.teleport(HOME_POSE, why="teleported home (control port)")
+
+    def set_robot_server(self, up: bool) -> None:
+        if up:
+            self.robot.bring_up()
+        else:
+            self.robot.take_down()

@@ -1,0 +1,119 @@
+"""``gripsight sim``: run the simulated cell as its own process.
+
+With ``--ready-json`` the process prints exactly one JSON line on stdout once every
+server listens::
+
+    {"robot": ["127.0.0.1", 40123], "camera": "http://127.0.0.1:40124/stream.mjpg",
+     "gripper": "/dev/pts/5", "control": ["127.0.0.1", 40125]}
+
+and logs only to stderr. SIGTERM or SIGINT shut it down cleanly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import json
+import logging
+import signal
+import socket
+import sys
+import threading
+import time
+
+__all__ = ["add_arguments", "run"]
+
+
+def _port(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a port is an integer 0..65535, got {text!r}") from None
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"a port is an integer 0..65535, got {v}")
+    return v
+
+
+def _fps(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"fps is a number 1..60, got {text!r}") from None
+    if not 1.0 <= v <= 60.0:
+        raise argparse.ArgumentTypeError(f"fps is a number 1..60, got {v}")
+    return v
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``gripsight sim``."""
+    parser.add_argument("--seed", type=int, default=1, help="scene seed (default 1)")
+    parser.add_argument("--fps", type=_fps, default=25.0, help="camera frame rate, Hz (default 25)")
+    parser.add_argument("--n-distractors", type=int, default=3,
+                        help="objects besides the two clips (0..6, default 3)")
+    parser.add_argument("--robot-port", type=_port, default=0, help="robot TCP port (0 = any free)")
+    parser.add_argument("--camera-port", type=_port, default=0, help="camera HTTP port (0 = any free)")
+    parser.add_argument("--control-port", type=_port, default=0,
+                        help="control/ground-truth port (0 = any free)")
+    parser.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1)")
+    parser.add_argument("--allow-remote", action="store_true",
+                        help="allow a non-loopback --host (the cell has no authentication)")
+    parser.add_argument("--ready-json", action="store_true",
+                        help="print one JSON line with the endpoints on stdout when ready")
+    parser.add_argument("--log-level", default="INFO",
+                        choices=["DEBUG", "INFO", "WARNING", "ERROR"], help="stderr log level")
+
+
+def _is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        return False
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the cell until SIGTERM/SIGINT; returns the exit code."""
+    logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    log = logging.getLogger("gripsight.sim")
+    if not args.allow_remote and not _is_loopback(args.host):
+        print(f"gripsight sim: refusing to bind {args.host!r}: not a loopback address "
+              "(pass --allow-remote to expose the unauthenticated cell)", file=sys.stderr)
+        return 2
+    from services.sim.cell import Cell  # heavy imports after argument checks
+
+    t0 = time.monotonic()
+    try:
+        cell = Cell(args.seed, fps=args.fps, host=args.host, robot_port=args.robot_port,
+                    camera_port=args.camera_port, control_port=args.control_port,
+                    n_distractors=args.n_distractors)
+    except (OSError, ValueError) as exc:
+        print(f"gripsight sim: cannot start the cell: {exc}", file=sys.stderr)
+        return 1
+    stop = threading.Event()
+
+    def _on_signal(signum, _frame):
+        log.info("signal %d: shutting down", signum)
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _on_signal)
+    signal.signal(signal.SIGINT, _on_signal)
+    try:
+        cell.start()
+        ep = cell.endpoints()
+        log.info("cell ready in %.2f s", time.monotonic() - t0)
+        if args.ready_json:
+            sys.stdout.write(json.dumps(ep) + "\n")
+            sys.stdout.flush()
+        else:
+            print(f"Gripsight simulated cell (seed {args.seed}) ready:\n"
+                  f"  robot controller  tcp {ep['robot'][0]}:{ep['robot'][1]}\n"
+                  f"  camera stream     {ep['camera']}\n"
+                  f"  gripper serial    {ep['gripper']} (115200 8N1)\n"
+                  f"  control port      tcp {ep['control'][0]}:{ep['control'][1]} (JSON lines)\n"
+                  "Ctrl-C to stop.", flush=True)
+        while not stop.wait(0.5):
+            pass
+    finally:
+        cell.stop()
+        log.info("cell stopped")
+    return 0

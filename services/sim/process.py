@@ -1,0 +1,211 @@
+"""Start and drive the simulated cell as a child process (for the console and the tests).
+
+>>> with SimProcess.start(seed=7) as sim:          # doctest: +SKIP
+...     host, port = sim.robot_address
+...     sim.truth()["flange"]
+[450.0, 0.0, 400.0, 180.0, 0.0, 0.0]
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+__all__ = ["SimProcess", "SimProcessError", "SimStartError", "SimControlError"]
+
+
+class SimProcessError(RuntimeError):
+    """The simulator process failed (did not start, died, or did not answer)."""
+
+
+class SimStartError(SimProcessError):
+    """The child did not report ready; the message holds the tail of its stderr."""
+
+
+class SimControlError(SimProcessError):
+    """A control command was refused (``{"ok": false}``) or could not be delivered."""
+
+    def __init__(self, message: str, reply: dict | None = None) -> None:
+        super().__init__(message)
+        self.reply = reply
+
+
+def _tail(path: Path, n: int = 4000) -> str:
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return "(no log)"
+    return data[-n:].decode("utf-8", "replace").strip() or "(empty log)"
+
+
+class SimProcess:
+    """A running ``python -m services.sim --ready-json`` child. Use :meth:`start`."""
+
+    def __init__(self, popen: subprocess.Popen, endpoints: dict, log_path: Path,
+                 own_log: bool) -> None:
+        self._popen = popen
+        self.endpoints = endpoints
+        self.log_path = log_path
+        self._own_log = own_log
+        self.robot_address: tuple[str, int] = (endpoints["robot"][0], int(endpoints["robot"][1]))
+        self.camera_url: str = endpoints["camera"]
+        self.frame_url: str = self.camera_url.rsplit("/", 1)[0] + "/frame.jpg"
+        self.gripper_port: str = endpoints["gripper"]
+        self.control_address: tuple[str, int] = (endpoints["control"][0],
+                                                 int(endpoints["control"][1]))
+
+    @property
+    def pid(self) -> int:
+        return self._popen.pid
+
+    @classmethod
+    def start(cls, seed: int = 1, *, fps: float = 25.0, log_path: str | os.PathLike | None = None,
+              timeout_s: float = 15.0, extra_args: tuple[str, ...] | list[str] = ()) -> SimProcess:
+        """Launch the cell and wait for its ready line.
+
+        Parameters
+        ----------
+        seed : int
+            Scene seed.
+        fps : float
+            Camera frame rate.
+        log_path : path, optional
+            Where the child's stderr (its log) goes; a temporary file when omitted.
+        timeout_s : float
+            How long to wait for the ready line.
+        extra_args : sequence of str
+            More ``gripsight sim`` options (e.g. ``("--robot-port", "5000")``).
+
+        Raises
+        ------
+        SimStartError
+            The child exited or stayed silent; the message carries its stderr tail.
+        """
+        own = log_path is None
+        if own:
+            fd, name = tempfile.mkstemp(prefix="gripsight-sim-", suffix=".log")
+            os.close(fd)
+            path = Path(name)
+        else:
+            path = Path(log_path)
+            path.parent.mkdir(parents=True, exist_ok=True)
+        cmd = [sys.executable, "-m", "services.sim", "--ready-json", "--seed", str(int(seed)),
+               "--fps", repr(float(fps)), *[str(a) for a in extra_args]]
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        with open(path, "ab") as log:
+            popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                     stderr=log, env=env, close_fds=True)
+        try:
+            line = cls._read_ready(popen, timeout_s)
+            endpoints = json.loads(line)
+            for key in ("robot", "camera", "gripper", "control"):
+                if key not in endpoints:
+                    raise ValueError(f"ready line lacks {key!r}: {line!r}")
+        except (SimStartError, ValueError) as exc:
+            cls._kill(popen)
+            raise SimStartError(f"simulated cell did not start ({exc}); command {cmd}; "
+                                f"stderr tail:\n{_tail(path)}") from None
+        return cls(popen, endpoints, path, own)
+
+    @staticmethod
+    def _read_ready(popen: subprocess.Popen, timeout_s: float) -> str:
+        fd = popen.stdout.fileno()
+        buf = b""
+        deadline = time.monotonic() + timeout_s
+        while b"\n" not in buf:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise SimStartError(f"no ready line within {timeout_s:g} s")
+            ready, _, _ = select.select([fd], [], [], min(left, 0.2))
+            if ready:
+                chunk = os.read(fd, 4096)
+                if not chunk:
+                    popen.wait(2.0)
+                    raise SimStartError(f"the process exited with code {popen.returncode} "
+                                        "before it was ready")
+                buf += chunk
+        return buf.split(b"\n", 1)[0].decode("utf-8", "replace")
+
+    # --- control port ------------------------------------------------------------------
+
+    def control(self, cmd: str, *, timeout_s: float = 10.0, **kw) -> dict:
+        """Send one control command and return its reply.
+
+        Raises
+        ------
+        SimControlError
+            The cell refused the command (the reply's ``error`` is the message), or
+            the connection failed or timed out.
+        """
+        req = dict(kw, cmd=cmd)
+        try:
+            data = json.dumps(req).encode("utf-8") + b"\n"
+        except (TypeError, ValueError) as exc:
+            raise SimControlError(f"{cmd}: arguments are not JSON: {exc}") from None
+        try:
+            with socket.create_connection(self.control_address, timeout=timeout_s) as s:
+                s.sendall(data)
+                buf = b""
+                while b"\n" not in buf:
+                    chunk = s.recv(65536)
+                    if not chunk:
+                        raise SimControlError(f"{cmd}: the cell closed the control connection")
+                    buf += chunk
+        except OSError as exc:
+            alive = "running" if self._popen.poll() is None else f"exited ({self._popen.returncode})"
+            raise SimControlError(f"{cmd}: control port {self.control_address} failed: {exc} "
+                                  f"(process {alive})") from None
+        reply = json.loads(buf.split(b"\n", 1)[0])
+        if not reply.get("ok"):
+            raise SimControlError(f"{cmd}: {reply.get('error', reply)}", reply)
+        return reply
+
+    def truth(self) -> dict:
+        """Ground truth: flange pose, objects, gripper, chessboard (see docs/sim.md)."""
+        return self.control("truth")
+
+    # --- life cycle --------------------------------------------------------------------
+
+    @property
+    def running(self) -> bool:
+        return self._popen.poll() is None
+
+    @staticmethod
+    def _kill(popen: subprocess.Popen, timeout_s: float = 5.0) -> None:
+        if popen.poll() is None:
+            popen.send_signal(signal.SIGTERM)
+            try:
+                popen.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                popen.kill()
+                popen.wait(5.0)
+        if popen.stdout is not None:
+            popen.stdout.close()
+
+    def stop(self, timeout_s: float = 5.0) -> int | None:
+        """SIGTERM, wait up to ``timeout_s``, then SIGKILL. Returns the exit code."""
+        self._kill(self._popen, timeout_s)
+        if self._own_log:
+            try:
+                self.log_path.unlink()
+            except OSError:
+                pass
+        return self._popen.returncode
+
+    def __enter__(self) -> SimProcess:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def __repr__(self) -> str:
+        state = "running" if self.running else f"exited {self._popen.returncode}"
+        return f"<SimProcess pid={self.pid} {state} robot={self.robot_address} camera={self.camera_url}>"
