@@ -80,6 +80,8 @@ class GripperSettings:
                                 maximum=40.0)
     min_held_force_n: float = _f(1.0, "N", "Force below which a closed gripper holds nothing",
                                  minimum=0.1, maximum=40.0)
+    tcp_mm: float = _f(140.0, "mm", "Finger-tip centre (the TCP) along the flange +z axis; "
+                       "the fingers close along the flange x axis", minimum=0.0, maximum=500.0)
 
 
 @dataclass(frozen=True)
