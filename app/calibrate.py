@@ -1,0 +1,252 @@
+"""``gripsight calibrate --sim``: camera and hand-eye calibration on the simulated cell.
+
+The robot is posed at views of the chessboard lying on the table (the flange's z axis
+aimed at the board from 480-620 mm, tilted up to 35 degrees, rolled +-35 degrees);
+each view is rendered by the simulator with its lens distortion and sensor noise.
+The board's corners give the intrinsics (:class:`CalibrationSession`); the same views
+with the flange poses give the camera's mount on the flange (:class:`HandEyeSession`).
+The two results are saved as OpenCV YAML in the user data directory (or ``--out``).
+
+Only in the simulator is the truth known: the report compares the calibration with
+the simulated camera's true intrinsics and mount, clearly labelled; the calibration
+itself never sees them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from services import paths
+from services.geometry import invert, rot_z
+from services.settings import load_settings
+from services.vision.calibration import (
+    BoardSpec,
+    CalibrationError,
+    CalibrationSession,
+    CameraCalibration,
+    HandEyeCalibration,
+    HandEyeSession,
+    save_camera_calibration,
+    save_hand_eye,
+)
+
+__all__ = ["SimCalibration", "look_at", "plan_board_views", "sim_calibration",
+           "add_arguments", "run"]
+
+
+def look_at(eye, target, *, roll_deg: float = 0.0) -> np.ndarray:
+    """(4, 4) pose at ``eye`` whose z axis points at ``target`` (base frame, mm).
+
+    The x axis is horizontal (perpendicular to base z), then turned ``roll_deg`` about z.
+    """
+    eye, target = np.asarray(eye, dtype=float), np.asarray(target, dtype=float)
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, (0.0, 0.0, 1.0))
+    if np.linalg.norm(x) < 1e-6:
+        x = np.array([0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    t = np.eye(4)
+    t[:3, :3] = np.c_[x, np.cross(z, x), z] @ rot_z(roll_deg)
+    t[:3, 3] = eye
+    return t
+
+
+def plan_board_views(board_centre, n: int, *, rng: np.random.Generator,
+                     T_flange_cam=None, distance_mm=(480.0, 620.0),
+                     max_tilt_deg: float = 35.0, max_roll_deg: float = 35.0
+                     ) -> list[np.ndarray]:
+    """``n`` flange poses (4, 4) from which the board near ``board_centre`` is seen.
+
+    Without ``T_flange_cam`` the camera's mount is not known yet and the flange's z axis
+    is aimed at the board (a camera looking roughly along it sees the board, though
+    off-centre); with a (first, rough) ``T_flange_cam`` the camera itself is aimed.
+    """
+    c = np.asarray(board_centre, dtype=float)
+    back = np.eye(4) if T_flange_cam is None else invert(np.asarray(T_flange_cam, float))
+    out = []
+    for _ in range(n):
+        dist = rng.uniform(*distance_mm)
+        tilt = math.radians(rng.uniform(0.0, max_tilt_deg))
+        az = rng.uniform(0.0, 2 * math.pi)
+        eye = c + dist * np.array([math.sin(tilt) * math.cos(az),
+                                   math.sin(tilt) * math.sin(az), math.cos(tilt)])
+        aim = c + np.r_[rng.uniform(-30.0, 30.0, 2), 0.0]
+        out.append(look_at(eye, aim, roll_deg=rng.uniform(-max_roll_deg, max_roll_deg)) @ back)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class SimCalibration:
+    """A calibration run on the simulated cell, with its comparison to the truth."""
+
+    camera: CameraCalibration
+    hand_eye: HandEyeCalibration
+    views_planned: int
+    camera_views: int
+    hand_eye_views: int
+    fx_error_pct: float
+    fy_error_pct: float
+    principal_point_error_px: float
+    mount_translation_error_mm: float
+    mount_rotation_error_deg: float
+
+    def summary(self) -> dict:
+        cam, he = self.camera, self.hand_eye
+        i = cam.intrinsics
+        return {
+            "camera": {"fx": i.fx, "fy": i.fy, "cx": i.cx, "cy": i.cy, "dist": list(i.dist),
+                       "rms_px": cam.rms_px, "views": cam.n_views},
+            "hand_eye": {"T_flange_cam": np.asarray(he.T_flange_cam).tolist(),
+                         "views": he.n_views, "method": he.method,
+                         "board_translation_spread_mm": he.translation_spread_mm,
+                         "board_translation_max_mm": he.translation_max_mm,
+                         "board_rotation_spread_deg": he.rotation_spread_deg,
+                         "board_rotation_max_deg": he.rotation_max_deg,
+                         "reprojection_rms_px": he.reprojection_rms_px},
+            "views_planned": self.views_planned,
+            "vs_simulator_truth": {
+                "fx_error_pct": self.fx_error_pct, "fy_error_pct": self.fy_error_pct,
+                "principal_point_error_px": self.principal_point_error_px,
+                "mount_translation_error_mm": self.mount_translation_error_mm,
+                "mount_rotation_error_deg": self.mount_rotation_error_deg},
+        }
+
+
+def sim_calibration(*, seed: int = 1, n_views: int = 20, board: BoardSpec | None = None,
+                    noise_sigma: float = 2.0, fix_k3: bool = True) -> SimCalibration:
+    """Calibrate the simulated camera and its mount from rendered chessboard views.
+
+    Parameters
+    ----------
+    seed : int
+        Seeds the scene, the view plan and the sensor noise.
+    n_views : int
+        Robot poses to try; views without a (well-oriented) board are skipped.
+    board : BoardSpec, optional
+        Defaults to the simulator's board.
+    noise_sigma : float
+        The renderer's sensor noise, grey levels.
+    fix_k3 : bool
+        Keep k3 = 0 in the camera model.
+
+    Returns
+    -------
+    SimCalibration
+    """
+    from services.sim.render import Renderer
+    from services.sim.world import DEFAULT_MOUNT, World, default_intrinsics
+
+    world = World.random(seed)
+    world.show_chessboard(True)
+    cb = world.chessboard
+    board = board or BoardSpec(cb.inner_cols, cb.inner_rows, cb.square_mm)
+    truth = default_intrinsics()
+    renderer = Renderer(truth, noise_sigma=noise_sigma, rng=np.random.default_rng(seed))
+    rng = np.random.default_rng(seed + 1000)
+
+    def shoot(flanges):
+        # The simulator's physics: the camera sits where its true mount puts it.
+        return [(renderer.render(world, f @ DEFAULT_MOUNT), f) for f in flanges]
+
+    # Pass 1 aims the flange (the mount is unknown) and gives a rough mount; pass 2
+    # aims the camera with it so that the board fills the views; both passes are used.
+    first = n_views // 2
+    views = shoot(plan_board_views((cb.x, cb.y, 0.0), first, rng=rng))
+    camera, hand_eye = _calibrate(views, board, fix_k3)
+    views += shoot(plan_board_views((cb.x, cb.y, 0.0), n_views - first, rng=rng,
+                                    T_flange_cam=hand_eye.T_flange_cam))
+    camera, hand_eye, n_cam, n_he = _calibrate(views, board, fix_k3, counts=True)
+
+    i = camera.intrinsics
+    d = invert(DEFAULT_MOUNT) @ hand_eye.T_flange_cam
+    rot_err = math.degrees(math.acos(float(np.clip((np.trace(d[:3, :3]) - 1) / 2, -1, 1))))
+    return SimCalibration(
+        camera, hand_eye, n_views, n_cam, n_he,
+        100.0 * (i.fx / truth.fx - 1), 100.0 * (i.fy / truth.fy - 1),
+        float(math.hypot(i.cx - truth.cx, i.cy - truth.cy)),
+        float(np.linalg.norm(d[:3, 3])), rot_err)
+
+
+def _calibrate(views, board: BoardSpec, fix_k3: bool, *, counts: bool = False):
+    cam_session = CalibrationSession(board, fix_k3=fix_k3)
+    for img, _ in views:
+        cam_session.add_view(img)
+    camera = cam_session.calibrate()
+    he_session = HandEyeSession(board, camera.intrinsics)
+    for img, f in views:
+        he_session.add_view(img, f)
+    hand_eye = he_session.calibrate()
+    if counts:
+        return camera, hand_eye, cam_session.count, he_session.count
+    return camera, hand_eye
+
+
+# ----------------------------------------------------------------------------- CLI
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--sim", action="store_true",
+                        help="calibrate on the in-process simulated cell (required: a real "
+                             "camera is calibrated in the console's wizard)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="folder for camera.yaml and hand_eye.yaml (default: the "
+                             "configured files, else the user data directory)")
+    parser.add_argument("--seed", type=int, default=1, help="scene, view plan and noise seed")
+    parser.add_argument("--views", type=int, default=20, help="robot poses to try (>= 5)")
+    parser.add_argument("--noise", type=float, default=2.0,
+                        help="simulated sensor noise, grey levels")
+    parser.add_argument("--free-k3", action="store_true", help="estimate k3 too")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.sim:
+        print("gripsight calibrate: only --sim is available headless; calibrate a real "
+              "camera with the console's calibration wizard")
+        return 2
+    if args.views < 5:
+        print(f"gripsight calibrate: --views must be >= 5, got {args.views}")
+        return 2
+    settings, _problems = load_settings()
+    c = settings.calibration
+    board = BoardSpec(c.board_cols, c.board_rows, c.square_mm)
+    try:
+        res = sim_calibration(seed=args.seed, n_views=args.views, board=board,
+                              noise_sigma=args.noise, fix_k3=not args.free_k3)
+    except (CalibrationError, ValueError) as exc:
+        print(f"gripsight calibrate: {exc}")
+        return 1
+    if args.out is not None:
+        cam_path, he_path = args.out / "camera.yaml", args.out / "hand_eye.yaml"
+    else:
+        cam_path = paths.intrinsics_path(c.intrinsics_file)
+        he_path = paths.hand_eye_path(c.hand_eye_file)
+    save_camera_calibration(cam_path, res.camera)
+    save_hand_eye(he_path, res.hand_eye)
+    if args.json:
+        print(json.dumps({**res.summary(), "files": [str(cam_path), str(he_path)]}, indent=2))
+        return 0
+    i, he = res.camera.intrinsics, res.hand_eye
+    t = np.asarray(he.T_flange_cam)
+    print(f"camera: {res.camera_views} of {res.views_planned} views, RMS reprojection "
+          f"{res.camera.rms_px:.3f} px")
+    print(f"  fx {i.fx:.2f}  fy {i.fy:.2f}  cx {i.cx:.2f}  cy {i.cy:.2f} px;  dist "
+          + " ".join(f"{v:+.4f}" for v in i.dist))
+    print(f"hand-eye: {he.n_views} views ({he.method}), corner reprojection "
+          f"{he.reprojection_rms_px:.3f} px")
+    print(f"  camera in flange frame: t = ({t[0, 3]:.2f}, {t[1, 3]:.2f}, {t[2, 3]:.2f}) mm")
+    print(f"  board pose consistency in the base frame: translation spread "
+          f"{he.translation_spread_mm:.2f} mm RMS (max {he.translation_max_mm:.2f}), rotation "
+          f"{he.rotation_spread_deg:.3f} deg RMS (max {he.rotation_max_deg:.3f})")
+    print("vs the simulator's ground truth (known only in simulation):")
+    print(f"  fx {res.fx_error_pct:+.3f} %  fy {res.fy_error_pct:+.3f} %  principal point "
+          f"{res.principal_point_error_px:.2f} px;  mount translation "
+          f"{res.mount_translation_error_mm:.2f} mm, rotation {res.mount_rotation_error_deg:.3f} deg")
+    print(f"saved {cam_path}\nsaved {he_path}")
+    return 0
