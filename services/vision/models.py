@@ -1,0 +1,592 @@
+"""Taught object models and the library that stores them.
+
+A :class:`Model` is what the operator taught: the crop (kept as a PNG), the region of
+interest it was cut from, the name, the creation time, the detector settings, the
+16 x 16 hue–saturation histogram (paper, III-B), per-model thresholds and the grip
+force the pick sequence uses.
+
+The :class:`ModelLibrary` keeps one folder per model under a root (by default
+``services.paths.library_dir()``)::
+
+    <root>/yellow_clip/model.json   human-readable metadata (the name is authoritative)
+    <root>/yellow_clip/crop.png     the crop, BGR as taught
+
+A new model folder is written in full under a hidden temporary name, then renamed
+into place, so a reader never sees half a model; metadata edits replace
+``model.json`` atomically (temporary file, then rename).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import json
+import math
+import os
+import re
+import shutil
+import tempfile
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from services.vision.features import (
+    DetectorError,
+    DetectorSettings,
+    Features,
+    detect_features,
+)
+from services.vision.histogram import HUE_BINS, SAT_BINS, histogram_image, hs_histogram
+
+__all__ = [
+    "VisionInputError",
+    "ImageReadError",
+    "RoiError",
+    "TooFewKeypointsError",
+    "ModelNameError",
+    "ModelFileError",
+    "ModelNotFoundError",
+    "ModelExistsError",
+    "Thresholds",
+    "Model",
+    "TeachPreview",
+    "ModelLibrary",
+    "read_image",
+    "check_roi",
+    "teach_preview",
+    "teach",
+    "KEYPOINTS_PER_INLIER",
+    "CROP_PAD_PX",
+]
+
+FORMAT = "gripsight-model/1"
+META_FILE = "model.json"
+CROP_FILE = "crop.png"
+# A crop must offer this many keypoints per required inlier: RANSAC keeps only a part
+# of the matches (occlusion, perspective, the ratio test), so 2x is the floor.
+KEYPOINTS_PER_INLIER = 2
+# Crops are described padded (see features.detect_features), at teaching and later.
+CROP_PAD_PX = 32
+
+
+class VisionInputError(ValueError):
+    """Bad input to teaching or identification; the message names what arrived."""
+
+
+class ImageReadError(VisionInputError):
+    """An image file that is missing or cannot be decoded."""
+
+
+class RoiError(VisionInputError):
+    """A region of interest that is empty or not inside the image."""
+
+
+class TooFewKeypointsError(VisionInputError):
+    """A crop with too few keypoints to be identified later."""
+
+
+class ModelNameError(VisionInputError):
+    """A model name that is empty or unsafe."""
+
+
+class ModelFileError(VisionInputError):
+    """A model folder whose files are missing or corrupt."""
+
+
+class ModelNotFoundError(VisionInputError, KeyError):
+    """No model of that name in the library."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class ModelExistsError(VisionInputError):
+    """A model of that name is already in the library."""
+
+
+def read_image(path: str | os.PathLike) -> np.ndarray:
+    """Read an image file as (H, W, 3) uint8 BGR.
+
+    Raises
+    ------
+    ImageReadError
+        If the file is missing or not an image OpenCV can decode.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ImageReadError(f"image file {str(p)!r} does not exist")
+    data = np.fromfile(str(p), dtype=np.uint8)
+    img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+    if img is None:
+        raise ImageReadError(f"{str(p)!r} is not an image that can be read")
+    return img
+
+
+def check_name(name: Any) -> str:
+    """A model name: 1–64 printable characters, no path separators, not starting with '.'."""
+    if not isinstance(name, str) or not name.strip():
+        raise ModelNameError(f"a model name must be a non-empty string, got {name!r}")
+    name = name.strip()
+    if len(name) > 64 or name.startswith(".") or re.search(r"[/\\\x00-\x1f\x7f]", name):
+        raise ModelNameError(f"model name {name!r} must be at most 64 printable characters, "
+                             "without '/' or '\\', not starting with '.'")
+    return name
+
+
+def check_roi(roi: Any, image_shape: tuple[int, ...]) -> tuple[int, int, int, int]:
+    """Validate an ROI ``(x, y, w, h)`` in pixels against an image of ``image_shape``.
+
+    Raises
+    ------
+    RoiError
+        If it is not four integers, is empty (w or h <= 0) or is not wholly inside.
+    """
+    try:
+        vals = [float(v) for v in roi]
+    except (TypeError, ValueError):
+        raise RoiError(f"ROI must be four numbers x, y, w, h; got {roi!r}") from None
+    if len(vals) != 4 or not all(math.isfinite(v) and v.is_integer() for v in vals):
+        raise RoiError(f"ROI must be four integers x, y, w, h; got {roi!r}")
+    x, y, w, h = (int(v) for v in vals)
+    if w <= 0 or h <= 0:
+        raise RoiError(f"ROI {x},{y},{w},{h} is empty (width and height must be > 0)")
+    ih, iw = image_shape[:2]
+    if x < 0 or y < 0 or x + w > iw or y + h > ih:
+        raise RoiError(f"ROI {x},{y},{w},{h} is not inside the {iw}x{ih} image")
+    return x, y, w, h
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Per-model acceptance thresholds (defaults: ``settings.vision``)."""
+
+    min_inliers: int = 12
+    min_colour_score: float = 60.0
+    ratio: float = 0.75
+
+    def __post_init__(self) -> None:
+        if isinstance(self.min_inliers, bool) or int(self.min_inliers) != self.min_inliers \
+                or self.min_inliers < 4:
+            raise VisionInputError(f"min_inliers must be an integer >= 4, got {self.min_inliers!r}")
+        if not (math.isfinite(self.min_colour_score) and 0 <= self.min_colour_score <= 255):
+            raise VisionInputError(f"min_colour_score must be in [0, 255], got "
+                                   f"{self.min_colour_score!r}")
+        if not (math.isfinite(self.ratio) and 0 < self.ratio < 1):
+            raise VisionInputError(f"ratio must be in (0, 1), got {self.ratio!r}")
+        object.__setattr__(self, "min_inliers", int(self.min_inliers))
+        object.__setattr__(self, "min_colour_score", float(self.min_colour_score))
+        object.__setattr__(self, "ratio", float(self.ratio))
+
+    @classmethod
+    def from_settings(cls, vision) -> Thresholds:
+        """From a :class:`services.settings.VisionSettings`."""
+        return cls(vision.min_inliers, vision.min_colour_score, vision.ratio)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """A taught object. Compared by identity (it holds arrays); edit with
+    :func:`dataclasses.replace` and save with :meth:`ModelLibrary.save`.
+
+    Attributes
+    ----------
+    name : str
+    crop : (h, w, 3) uint8
+        BGR crop, read-only.
+    roi : (x, y, w, h)
+        Where the crop was cut from, pixels of the teaching image.
+    created : str
+        ISO 8601 UTC time of teaching.
+    detector : DetectorSettings
+        The detector the model was taught with.
+    histogram : (16, 16) float64
+        Hue–saturation probabilities of the crop (sum 1), read-only.
+    n_keypoints : int
+        Keypoints the detector found on the crop at teaching.
+    thresholds : Thresholds
+    grip_force_n : float
+        Grip force for this object, newtons.
+    """
+
+    name: str
+    crop: np.ndarray = field(repr=False)
+    roi: tuple[int, int, int, int]
+    created: str
+    detector: DetectorSettings
+    histogram: np.ndarray = field(repr=False)
+    n_keypoints: int
+    thresholds: Thresholds = field(default_factory=Thresholds)
+    grip_force_n: float = 8.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "name", check_name(self.name))
+        c = np.asarray(self.crop)
+        if c.dtype != np.uint8 or c.ndim != 3 or c.shape[2] != 3 or 0 in c.shape:
+            raise VisionInputError(f"crop must be (h, w, 3) uint8, got {c.shape} {c.dtype}")
+        h = np.asarray(self.histogram, dtype=np.float64)
+        if h.shape != (HUE_BINS, SAT_BINS) or not np.all(np.isfinite(h)) or np.any(h < 0) \
+                or h.sum() <= 0:
+            raise VisionInputError(f"histogram must be a ({HUE_BINS}, {SAT_BINS}) array of "
+                                   f"non-negative numbers, not all zero; got shape {h.shape}")
+        if not (math.isfinite(self.grip_force_n) and self.grip_force_n > 0):
+            raise VisionInputError(f"grip_force_n must be a positive number, got "
+                                   f"{self.grip_force_n!r}")
+        object.__setattr__(self, "crop", _readonly(c))
+        object.__setattr__(self, "histogram", _readonly(h / h.sum()))
+        object.__setattr__(self, "roi", tuple(int(v) for v in self.roi))
+        object.__setattr__(self, "grip_force_n", float(self.grip_force_n))
+
+    def metadata(self) -> dict[str, Any]:
+        """The JSON metadata written to ``model.json``."""
+        return {
+            "format": FORMAT,
+            "name": self.name,
+            "created": self.created,
+            "roi": list(self.roi),
+            "crop": {"file": CROP_FILE, "width": int(self.crop.shape[1]),
+                     "height": int(self.crop.shape[0])},
+            "detector": self.detector.as_dict(),
+            "keypoints": int(self.n_keypoints),
+            "thresholds": dataclasses.asdict(self.thresholds),
+            "grip_force_n": self.grip_force_n,
+            "histogram": {"hue_bins": HUE_BINS, "hue_range": [0, 180], "sat_bins": SAT_BINS,
+                          "sat_range": [0, 256], "rows": "hue", "columns": "saturation",
+                          "values": [[round(float(v), 6) for v in row]
+                                     for row in self.histogram]},
+        }
+
+
+@dataclass(frozen=True)
+class TeachPreview:
+    """What the teach dialog shows before saving.
+
+    Attributes
+    ----------
+    crop : (h, w, 3) uint8
+    roi : (x, y, w, h)
+    keypoints : Features
+        Keypoints of the crop (crop coordinates).
+    histogram : (16, 16) float64
+    histogram_image : (192, 192, 3) uint8
+        The histogram drawn by :func:`services.vision.histogram.histogram_image`.
+    detector : DetectorSettings
+    enough_keypoints : bool
+        Whether the crop has the keypoints needed to identify it later.
+    """
+
+    crop: np.ndarray = field(repr=False)
+    roi: tuple[int, int, int, int]
+    keypoints: Features = field(repr=False)
+    histogram: np.ndarray = field(repr=False)
+    histogram_image: np.ndarray = field(repr=False)
+    detector: DetectorSettings
+    min_keypoints: int
+
+    @property
+    def enough_keypoints(self) -> bool:
+        return len(self.keypoints) >= self.min_keypoints
+
+
+def teach_preview(image: np.ndarray, roi, *, detector: DetectorSettings,
+                  thresholds: Thresholds | None = None) -> TeachPreview:
+    """Cut the crop, find its keypoints and its H–S histogram (for a teach preview).
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8
+        The BGR frame the operator drew the box on.
+    roi : (x, y, w, h)
+        Pixels, wholly inside the image.
+    detector : DetectorSettings, keyword-only
+    thresholds : Thresholds, optional
+        Sets the keypoints needed (``2 x min_inliers``).
+
+    Raises
+    ------
+    RoiError
+        Empty or outside the image.
+    """
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3 \
+            or image.shape[2] != 3:
+        raise VisionInputError(f"image must be (H, W, 3) uint8 BGR, got "
+                               f"{getattr(image, 'shape', type(image).__name__)}")
+    x, y, w, h = check_roi(roi, image.shape)
+    crop = _readonly(image[y:y + h, x:x + w])
+    kps = detect_features(crop, detector.create(), pad=CROP_PAD_PX)
+    hist = hs_histogram(crop)
+    thr = thresholds or Thresholds()
+    return TeachPreview(crop, (x, y, w, h), kps, _readonly(hist), histogram_image(hist),
+                        detector, KEYPOINTS_PER_INLIER * thr.min_inliers)
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+def teach(image: np.ndarray, roi, *, name: str, detector: DetectorSettings,
+          thresholds: Thresholds | None = None, grip_force_n: float = 8.0,
+          created: str | None = None) -> Model:
+    """Teach a model from a box on an image.
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8
+        BGR.
+    roi : (x, y, w, h)
+        Pixels, wholly inside the image.
+    name : str, keyword-only
+    detector : DetectorSettings, keyword-only
+    thresholds : Thresholds, optional
+        Defaults to :class:`Thresholds` (pass ``Thresholds.from_settings(...)``).
+    grip_force_n : float, keyword-only
+    created : str, optional
+        ISO time; now (UTC) by default.
+
+    Raises
+    ------
+    RoiError, TooFewKeypointsError, ModelNameError, VisionInputError
+    """
+    name = check_name(name)
+    thr = thresholds or Thresholds()
+    p = teach_preview(image, roi, detector=detector, thresholds=thr)
+    if not p.enough_keypoints:
+        raise TooFewKeypointsError(
+            f"the crop {p.roi[2]}x{p.roi[3]} at {p.roi[0]},{p.roi[1]} has {len(p.keypoints)} "
+            f"{detector.name} keypoints; at least {p.min_keypoints} are needed "
+            f"({KEYPOINTS_PER_INLIER} x min_inliers {thr.min_inliers}): choose a larger or "
+            "more textured region")
+    return Model(name, p.crop, p.roi, created or _now(), detector, p.histogram,
+                 len(p.keypoints), thr, grip_force_n)
+
+
+def _folder_slug(name: str) -> str:
+    slug = re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_") or "model"
+    return slug.lstrip(".") or "model"
+
+
+def _model_from_folder(folder: Path) -> Model:
+    meta_path = folder / META_FILE
+    if not meta_path.is_file():
+        raise ModelFileError(f"{meta_path}: missing")
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ModelFileError(f"{meta_path}: not readable JSON ({exc})") from None
+    try:
+        if meta.get("format") != FORMAT:
+            raise ValueError(f"format {meta.get('format')!r}, expected {FORMAT!r}")
+        crop_path = folder / str(meta["crop"]["file"])
+        try:
+            crop = read_image(crop_path)
+        except ImageReadError as exc:
+            raise ModelFileError(f"{crop_path}: {exc}") from None
+        if crop.shape[:2] != (meta["crop"]["height"], meta["crop"]["width"]):
+            raise ValueError(f"crop is {crop.shape[1]}x{crop.shape[0]}, metadata says "
+                             f"{meta['crop']['width']}x{meta['crop']['height']}")
+        det = meta["detector"]
+        thr = meta["thresholds"]
+        return Model(
+            name=meta["name"], crop=crop, roi=tuple(meta["roi"]), created=str(meta["created"]),
+            detector=DetectorSettings(str(det["name"]), tuple(dict(det["params"]).items())),
+            histogram=np.asarray(meta["histogram"]["values"], dtype=np.float64),
+            n_keypoints=int(meta["keypoints"]),
+            thresholds=Thresholds(thr["min_inliers"], thr["min_colour_score"], thr["ratio"]),
+            grip_force_n=float(meta["grip_force_n"]))
+    except ModelFileError:
+        raise
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        what = f"missing field {exc}" if isinstance(exc, KeyError) else str(exc)
+        raise ModelFileError(f"{meta_path}: {what}") from None
+
+
+def _write_json_atomic(path: Path, data: dict) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=".model-", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(data, fh, indent=2)
+            fh.write("\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+class ModelLibrary:
+    """The models under one root folder: list, add, save, rename, delete, re-teach.
+
+    Parameters
+    ----------
+    root : path
+        Created on the first write.
+    """
+
+    def __init__(self, root: str | os.PathLike) -> None:
+        self.root = Path(root)
+
+    # -- reading ---------------------------------------------------------------------
+    def _folders(self) -> list[Path]:
+        if not self.root.is_dir():
+            return []
+        return sorted(p for p in self.root.iterdir() if p.is_dir() and not p.name.startswith("."))
+
+    def load(self) -> tuple[list[Model], list[str]]:
+        """Every readable model, sorted by name, and one message per skipped folder.
+
+        A corrupt or missing file skips its model only; the message names the file.
+        """
+        models: dict[str, Model] = {}
+        problems: list[str] = []
+        for folder in self._folders():
+            try:
+                m = _model_from_folder(folder)
+            except (ModelFileError, VisionInputError, DetectorError) as exc:
+                msg = str(exc)
+                problems.append(msg if str(folder) in msg else f"{folder}: {msg}")
+                continue
+            if m.name in models:
+                problems.append(f"{folder / META_FILE}: a second model named {m.name!r}; skipped")
+                continue
+            models[m.name] = m
+        return [models[k] for k in sorted(models)], problems
+
+    def _folder_of(self, name: str) -> Path:
+        for folder in self._folders():
+            try:
+                meta = json.loads((folder / META_FILE).read_text(encoding="utf-8"))
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+                continue
+            if isinstance(meta, dict) and meta.get("name") == name:
+                return folder
+        raise ModelNotFoundError(f"no model named {name!r} in {self.root}")
+
+    def names(self) -> list[str]:
+        return [m.name for m in self.load()[0]]
+
+    def get(self, name: str) -> Model:
+        """The model called ``name`` (raises :class:`ModelNotFoundError`, :class:`ModelFileError`)."""
+        return _model_from_folder(self._folder_of(name))
+
+    # -- writing ---------------------------------------------------------------------
+    def _write_folder(self, model: Model) -> Path:
+        """Write a complete model folder under a hidden temporary name; return it."""
+        self.root.mkdir(parents=True, exist_ok=True)
+        tmp = self.root / f".tmp-{uuid.uuid4().hex}"
+        tmp.mkdir()
+        try:
+            ok, png = cv2.imencode(".png", np.ascontiguousarray(model.crop))
+            if not ok:
+                raise OSError(f"could not encode the crop of {model.name!r} as PNG")
+            with open(tmp / CROP_FILE, "wb") as fh:
+                fh.write(png.tobytes())
+                fh.flush()
+                os.fsync(fh.fileno())
+            _write_json_atomic(tmp / META_FILE, model.metadata())
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return tmp
+
+    def _free_folder(self, name: str) -> Path:
+        slug = _folder_slug(name)
+        target, n = self.root / slug, 2
+        while target.exists():
+            target, n = self.root / f"{slug}-{n}", n + 1
+        return target
+
+    def add(self, model: Model, *, replace: bool = False) -> Path:
+        """Store a new model (or, with ``replace``, put it in place of its namesake).
+
+        Returns
+        -------
+        Path
+            The model's folder.
+
+        Raises
+        ------
+        ModelExistsError
+            If a model of that name exists and ``replace`` is False.
+        """
+        try:
+            old = self._folder_of(model.name)
+        except ModelNotFoundError:
+            old = None
+        if old is not None and not replace:
+            raise ModelExistsError(f"a model named {model.name!r} already exists in "
+                                   f"{self.root} ({old}); re-teach it to replace it")
+        tmp = self._write_folder(model)
+        if old is None:
+            target = self._free_folder(model.name)
+            os.rename(tmp, target)
+            return target
+        # Swap: the old folder steps aside under a hidden name, the new one takes its
+        # place, then the old one is removed. A reader sees the old or the new model.
+        aside = self.root / f".old-{uuid.uuid4().hex}"
+        os.rename(old, aside)
+        try:
+            os.rename(tmp, old)
+        except BaseException:
+            os.rename(aside, old)
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        shutil.rmtree(aside, ignore_errors=True)
+        return old
+
+    def save(self, model: Model) -> Path:
+        """Rewrite the metadata of an existing model (thresholds, grip force), atomically.
+
+        The crop is not rewritten; use :meth:`add` with ``replace=True`` for a new crop.
+        """
+        folder = self._folder_of(model.name)
+        stored = _model_from_folder(folder)
+        if stored.crop.shape != model.crop.shape or not np.array_equal(stored.crop, model.crop):
+            raise VisionInputError(f"model {model.name!r} has a different crop from the "
+                                   "stored one; re-teach it instead of saving")
+        _write_json_atomic(folder / META_FILE, model.metadata())
+        return folder
+
+    def rename(self, old_name: str, new_name: str) -> Model:
+        """Rename a model (its metadata, then its folder)."""
+        new_name = check_name(new_name)
+        folder = self._folder_of(old_name)
+        if new_name == old_name:
+            return _model_from_folder(folder)
+        try:
+            other = self._folder_of(new_name)
+        except ModelNotFoundError:
+            other = None
+        if other is not None:
+            raise ModelExistsError(f"a model named {new_name!r} already exists ({other})")
+        model = dataclasses.replace(_model_from_folder(folder), name=new_name)
+        _write_json_atomic(folder / META_FILE, model.metadata())
+        target = self._free_folder(new_name)
+        os.rename(folder, target)
+        return model
+
+    def delete(self, name: str) -> None:
+        """Remove a model's folder (renamed aside first, so it vanishes at once)."""
+        folder = self._folder_of(name)
+        aside = self.root / f".del-{uuid.uuid4().hex}"
+        os.rename(folder, aside)
+        shutil.rmtree(aside, ignore_errors=True)
+
+    def reteach(self, name: str, image: np.ndarray, roi, *,
+                detector: DetectorSettings | None = None) -> Model:
+        """Replace a model's crop, ROI, histogram and creation time from a new box,
+        keeping its name, thresholds and grip force."""
+        old = self.get(name)
+        new = teach(image, roi, name=name, detector=detector or old.detector,
+                    thresholds=old.thresholds, grip_force_n=old.grip_force_n)
+        self.add(new, replace=True)
+        return new
