@@ -165,7 +165,7 @@ class SimProcess:
                                   f"(process {alive})") from None
         reply = json.loads(buf.split(b"\n", 1)[0])
         if not reply.get("ok"):
-            raise SimControlError(f"{cmd}: {reply.get('error', reply)}", reply)
+            raise SimControlError(str(reply.get("error", reply)), reply)  # names the cmd
         return reply
 
     def truth(self) -> dict:

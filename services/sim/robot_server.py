@@ -328,7 +328,7 @@ class RobotServer:
         elif isinstance(req, rp.GetPose):
             with self._cell.lock:
                 pose = matrix_to_pose(self._cell.world.T_base_flange)
-            conn.send(rp.Ok(req.id, tuple(v + 0.0 for v in pose.as_tuple())))  # no "-0.000"
+            conn.send(rp.Ok(req.id, tuple(round(v, 3) + 0.0 for v in pose.as_tuple())))  # no "-0.000"
         elif isinstance(req, rp.Stop):
             with self._cell.lock:
                 m = self._freeze_motion()
