@@ -1,0 +1,108 @@
+"""The teach dialog on a synthetic image: preview, keypoint count, histogram, Save."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+from PySide6 import QtCore
+
+from services.vision.features import DetectorSettings
+from services.vision.models import ModelLibrary, Thresholds, teach
+from widgets.teach_dialog import TeachDialog
+
+SURF = DetectorSettings.of("SURF")
+
+
+def scene(seed: int = 0) -> np.ndarray:
+    """A flat grey table with one textured yellow patch at (200, 100), 160 x 120 px."""
+    rng = np.random.default_rng(seed)
+    img = np.full((480, 640, 3), (70, 72, 75), np.uint8)
+    small = rng.integers(0, 256, (15, 20), dtype=np.uint8)
+    g = cv2.GaussianBlur(cv2.resize(small, (160, 120), interpolation=cv2.INTER_NEAREST),
+                         (3, 3), 0).astype(np.float32)
+    img[100:220, 200:360] = np.stack([g * 0.2, g * 0.85, g * 0.95], -1).astype(np.uint8)
+    return img
+
+
+PATCH = (200, 100, 160, 120)
+FLAT = (420, 300, 100, 100)
+
+
+def _dialog(qtbot, tmp_path, roi, **kw):
+    lib = ModelLibrary(tmp_path / "models")
+    dlg = TeachDialog(scene(), roi, lib, detector=SURF, thresholds=Thresholds(), **kw)
+    qtbot.addWidget(dlg)
+    dlg.show()
+    return dlg, lib
+
+
+def test_preview_shows_keypoints_and_histogram_and_save_writes_the_model(qtbot, tmp_path):
+    dlg, lib = _dialog(qtbot, tmp_path, PATCH, grip_force_n=6.5)
+    n = len(dlg.preview.keypoints)
+    assert n >= 24
+    assert f"{n} keypoints" in dlg.count_label.text()
+    assert dlg.histogram.image.shape == (192, 192, 3)   # 16 x 16 bins, 12 px each
+    assert not dlg.histogram.picture.pixmap().isNull()
+    # the patch is yellow (hue ~27 of 180): the brightest cell is in hue bin 2 (22-33)
+    cell = dlg.histogram.image[::12, ::12].max(axis=2)
+    assert np.unravel_index(np.argmax(cell), cell.shape)[0] == 2
+    assert not dlg.crop_label.pixmap().isNull()
+    assert not dlg.save_button.isEnabled(), "no name yet"
+    assert "Name" in dlg.message.text()
+
+    qtbot.keyClicks(dlg.name_edit, "yellow clip")
+    assert dlg.save_button.isEnabled()
+    with qtbot.waitSignal(dlg.saved, timeout=3000) as sig:
+        qtbot.mouseClick(dlg.save_button, QtCore.Qt.MouseButton.LeftButton)
+    assert sig.args[0].name == "yellow clip"
+    folder = tmp_path / "models" / "yellow_clip"
+    meta = json.loads((folder / "model.json").read_text())
+    assert meta["name"] == "yellow clip" and meta["roi"] == list(PATCH)
+    assert meta["grip_force_n"] == 6.5
+    assert (folder / "crop.png").is_file()
+    again = ModelLibrary(tmp_path / "models").get("yellow clip")
+    assert again.crop.shape == (120, 160, 3) and again.n_keypoints == n
+    assert dlg.result() == dlg.DialogCode.Accepted
+
+
+def test_too_few_keypoints_disables_save_and_says_so(qtbot, tmp_path):
+    dlg, lib = _dialog(qtbot, tmp_path, FLAT)
+    assert len(dlg.preview.keypoints) < dlg.preview.min_keypoints
+    qtbot.keyClicks(dlg.name_edit, "table")
+    assert not dlg.save_button.isEnabled()
+    assert "Too few keypoints" in dlg.message.text()
+    dlg.save()  # even if called directly: nothing is written
+    assert lib.load() == ([], [])
+    assert not (tmp_path / "models").exists() or not any((tmp_path / "models").iterdir())
+
+
+def test_empty_or_outside_box_cannot_be_saved(qtbot, tmp_path):
+    for roi in ((10, 10, 0, 40), (600, 400, 100, 100)):
+        dlg, lib = _dialog(qtbot, tmp_path, roi)
+        qtbot.keyClicks(dlg.name_edit, "thing")
+        assert dlg.preview is None
+        assert "Cannot teach this box" in dlg.message.text()
+        assert not dlg.save_button.isEnabled()
+        assert lib.load() == ([], [])
+
+
+def test_existing_name_is_refused_and_reteach_replaces_the_crop(qtbot, tmp_path):
+    lib = ModelLibrary(tmp_path / "models")
+    old = teach(scene(), PATCH, name="clip", detector=SURF, thresholds=Thresholds(20, 90, 0.7),
+                grip_force_n=12.0)
+    lib.add(old)
+    dlg, _ = _dialog(qtbot, tmp_path, (210, 110, 140, 100))
+    qtbot.keyClicks(dlg.name_edit, "clip")
+    assert not dlg.save_button.isEnabled() and "exists" in dlg.message.text()
+
+    re = TeachDialog(scene(), (210, 110, 140, 100), lib, detector=SURF, reteach=old)
+    qtbot.addWidget(re)
+    assert re.name_edit.isReadOnly() and re.name_edit.text() == "clip"
+    assert re.save_button.isEnabled()
+    qtbot.mouseClick(re.save_button, QtCore.Qt.MouseButton.LeftButton)
+    new = ModelLibrary(tmp_path / "models").get("clip")
+    assert new.roi == (210, 110, 140, 100) and new.crop.shape == (100, 140, 3)
+    assert new.thresholds == Thresholds(20, 90, 0.7) and new.grip_force_n == 12.0
+    assert lib.names() == ["clip"]

@@ -1,0 +1,210 @@
+"""The teach dialog: preview the box the operator dragged, name it, save it as a model.
+
+It shows the crop with its keypoints and their count, and the crop's hue–saturation
+histogram (paper, III-B). Save stays disabled, and the dialog says why, while the box
+is empty, has too few keypoints to be identified later, or the name is unusable. For a
+re-teach the name is fixed and the new crop replaces the model's (its thresholds and
+grip force are kept).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from services.vision.features import DetectorError, DetectorSettings
+from services.vision.models import (
+    Model,
+    ModelLibrary,
+    TeachPreview,
+    Thresholds,
+    VisionInputError,
+    check_name,
+    teach,
+    teach_preview,
+)
+from widgets.histogram_image import HistogramView, bgr_to_pixmap
+
+__all__ = ["TeachDialog"]
+
+_CROP_VIEW_PX = 300
+
+
+class TeachDialog(QtWidgets.QDialog):
+    """Preview and save one taught (or re-taught) model.
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8
+        The BGR frame the box was drawn on (copied).
+    roi : (x, y, w, h)
+        The box, image pixels.
+    library : ModelLibrary
+        Where Save writes.
+    detector : DetectorSettings, keyword-only
+    thresholds : Thresholds, keyword-only
+        For a new model (a re-taught one keeps its own); default :class:`Thresholds`.
+    grip_force_n : float, keyword-only
+        For a new model.
+    reteach : Model, optional
+        The model whose crop this box replaces.
+    parent : QWidget, optional
+    """
+
+    saved = QtCore.Signal(object)  # the stored Model
+
+    def __init__(self, image: np.ndarray, roi, library: ModelLibrary, *,
+                 detector: DetectorSettings, thresholds: Thresholds | None = None,
+                 grip_force_n: float = 8.0, reteach: Model | None = None,
+                 parent: QtWidgets.QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.image = np.array(image, copy=True)
+        self.roi = tuple(roi)
+        self.library = library
+        self.detector = detector
+        self.reteach = reteach
+        self.thresholds = (reteach.thresholds if reteach is not None
+                           else thresholds or Thresholds())
+        self.grip_force_n = reteach.grip_force_n if reteach is not None else grip_force_n
+        self.model: Model | None = None
+        self.preview: TeachPreview | None = None
+        self.setWindowTitle(f"Re-teach “{reteach.name}”" if reteach else "Teach an object")
+        self.setObjectName("teach_dialog")
+
+        self.crop_label = QtWidgets.QLabel()
+        self.crop_label.setObjectName("teach_crop")
+        self.crop_label.setMinimumSize(160, 160)
+        self.crop_label.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
+        self.crop_label.setStyleSheet("background:#181818;")
+        self.count_label = QtWidgets.QLabel()
+        self.count_label.setObjectName("teach_keypoints")
+        self.histogram = HistogramView()
+        self.name_edit = QtWidgets.QLineEdit()
+        self.name_edit.setObjectName("teach_name")
+        self.name_edit.setPlaceholderText("object name, e.g. yellow clip")
+        if reteach is not None:
+            self.name_edit.setText(reteach.name)
+            self.name_edit.setReadOnly(True)
+        self.message = QtWidgets.QLabel()
+        self.message.setObjectName("teach_message")
+        self.message.setWordWrap(True)
+        self.buttons = QtWidgets.QDialogButtonBox(
+            QtWidgets.QDialogButtonBox.StandardButton.Save
+            | QtWidgets.QDialogButtonBox.StandardButton.Cancel)
+        self.save_button = self.buttons.button(QtWidgets.QDialogButtonBox.StandardButton.Save)
+        self.save_button.setObjectName("teach_save")
+        self.buttons.accepted.connect(self.save)
+        self.buttons.rejected.connect(self.reject)
+
+        pictures = QtWidgets.QHBoxLayout()
+        left = QtWidgets.QVBoxLayout()
+        left.addWidget(self.crop_label, 1)
+        left.addWidget(self.count_label)
+        pictures.addLayout(left, 1)
+        pictures.addWidget(self.histogram, 0, QtCore.Qt.AlignmentFlag.AlignTop)
+        form = QtWidgets.QFormLayout()
+        form.addRow("Name", self.name_edit)
+        info = QtWidgets.QLabel(
+            f"box {self.roi[2]}×{self.roi[3]} px at ({self.roi[0]}, {self.roi[1]}) · "
+            f"{detector.name} · min inliers {self.thresholds.min_inliers}, "
+            f"min colour {self.thresholds.min_colour_score:.0f}, grip {self.grip_force_n:.1f} N")
+        info.setWordWrap(True)
+        lay = QtWidgets.QVBoxLayout(self)
+        lay.addLayout(pictures, 1)
+        lay.addWidget(info)
+        lay.addLayout(form)
+        lay.addWidget(self.message)
+        lay.addWidget(self.buttons)
+        self.name_edit.textChanged.connect(self._update_save)
+        self._existing = set()
+        self._make_preview()
+        self._update_save()
+
+    # --- preview ------------------------------------------------------------------------
+    def _make_preview(self) -> None:
+        self._existing = {m.name for m in self.library.load()[0]}
+        try:
+            self.preview = teach_preview(self.image, self.roi, detector=self.detector,
+                                         thresholds=self.thresholds)
+        except (VisionInputError, DetectorError, ValueError) as exc:
+            self.preview = None
+            self.count_label.setText("no preview")
+            self.histogram.set_image(None)
+            self.crop_label.setText("—")
+            self._problem = f"Cannot teach this box: {exc}"
+            return
+        p = self.preview
+        n = len(p.keypoints)
+        self.count_label.setText(f"{n} keypoints (at least {p.min_keypoints} needed)")
+        self.crop_label.setPixmap(self._crop_with_keypoints(p))
+        self.histogram.set_image(p.histogram_image)
+        self._problem = "" if p.enough_keypoints else (
+            f"Too few keypoints: {n} found, at least {p.min_keypoints} are needed "
+            f"(2 × min inliers {self.thresholds.min_inliers}). Drag a larger or more "
+            "textured box.")
+
+    def _crop_with_keypoints(self, p: TeachPreview) -> QtGui.QPixmap:
+        h, w = p.crop.shape[:2]
+        scale = max(1.0, min(_CROP_VIEW_PX / w, _CROP_VIEW_PX / h)) if max(w, h) < \
+            _CROP_VIEW_PX else _CROP_VIEW_PX / max(w, h)
+        pix = bgr_to_pixmap(p.crop).scaled(
+            max(1, round(w * scale)), max(1, round(h * scale)),
+            QtCore.Qt.AspectRatioMode.IgnoreAspectRatio,
+            QtCore.Qt.TransformationMode.SmoothTransformation)
+        painter = QtGui.QPainter(pix)
+        painter.setRenderHint(QtGui.QPainter.RenderHint.Antialiasing)
+        pen = QtGui.QPen(QtGui.QColor(0, 255, 120), 1.5)
+        painter.setPen(pen)
+        for (x, y), size in zip(p.keypoints.points, p.keypoints.sizes, strict=True):
+            # pixel centres at integers: pixel (x, y) spans [x - 0.5, x + 0.5]
+            c = QtCore.QPointF((x + 0.5) * scale, (y + 0.5) * scale)
+            r = max(2.0, min(0.5 * float(size) * scale, 12.0))
+            painter.drawEllipse(c, r, r)
+        painter.end()
+        return pix
+
+    # --- save ---------------------------------------------------------------------------
+    def _name_problem(self) -> str:
+        if self.reteach is not None:
+            return ""
+        text = self.name_edit.text()
+        if not text.strip():
+            return "Name the object to save it."
+        try:
+            name = check_name(text)
+        except VisionInputError as exc:
+            return str(exc)
+        if name in self._existing:
+            return f"A model named “{name}” exists: choose another name, or re-teach it " \
+                   "from the library."
+        return ""
+
+    def _update_save(self) -> None:
+        problem = self._problem or self._name_problem()
+        self.save_button.setEnabled(not problem)
+        self.message.setText(problem)
+        self.message.setStyleSheet("color:#e0a030;" if problem else "")
+
+    @QtCore.Slot()
+    def save(self) -> None:
+        """Teach the model from the box and store it; the dialog closes on success."""
+        if not self.save_button.isEnabled():
+            return
+        try:
+            if self.reteach is not None:
+                model = teach(self.image, self.roi, name=self.reteach.name,
+                              detector=self.detector, thresholds=self.thresholds,
+                              grip_force_n=self.grip_force_n)
+                self.library.add(model, replace=True)
+            else:
+                model = teach(self.image, self.roi, name=self.name_edit.text(),
+                              detector=self.detector, thresholds=self.thresholds,
+                              grip_force_n=self.grip_force_n)
+                self.library.add(model)
+        except (VisionInputError, DetectorError, OSError) as exc:
+            self.message.setText(f"Not saved: {exc}")
+            self.message.setStyleSheet("color:#ff5a50;")
+            return
+        self.model = model
+        self.saved.emit(model)
+        self.accept()
