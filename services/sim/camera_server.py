@@ -107,11 +107,14 @@ class CameraServer:
 
     def start(self) -> None:
         for target, name in ((self._render_loop, "sim-camera-render"),
-                             (self._httpd.serve_forever, "sim-camera-http")):
+                             (self._serve_http, "sim-camera-http")):
             t = threading.Thread(target=target, name=name, daemon=True)
             t.start()
             self._threads.append(t)
         log.info("camera stream at %s (%.1f fps)", self.url, self.fps)
+
+    def _serve_http(self) -> None:
+        self._httpd.serve_forever(poll_interval=0.05)  # shutdown() waits up to one interval
 
     def stop(self) -> None:
         self._quit.set()

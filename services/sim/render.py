@@ -113,7 +113,7 @@ class Renderer:
         self._build_distortion_maps()
         self._build_noise_bank()
         self._pyramids: dict[int, tuple[np.ndarray, ...]] = {}
-        self._side_colour: dict[int, tuple[float, float, float]] = {}
+        self._side_colour: dict[int, tuple[np.ndarray, tuple[float, float, float]]] = {}
         self._cache_key: tuple | None = None
         self._cache_clean: np.ndarray | None = None
 
@@ -256,13 +256,12 @@ class Renderer:
                             full_frame=full)
 
     def _side_colour_of(self, obj: SceneObject) -> tuple[float, float, float]:
-        key = id(obj.texture)
-        col = self._side_colour.get(key)
-        if col is None:
+        hit = self._side_colour.get(id(obj.texture))
+        if hit is None or hit[0] is not obj.texture:
             m = obj.texture.reshape(-1, 3).mean(0) * _SIDE_SHADE
-            col = (float(m[0]), float(m[1]), float(m[2]))
-            self._side_colour[key] = col
-        return col
+            hit = (obj.texture, (float(m[0]), float(m[1]), float(m[2])))
+            self._side_colour[id(obj.texture)] = hit
+        return hit[1]
 
     def _draw_object(self, canvas: np.ndarray, world: World, obj: SceneObject,
                      t_cam_base: np.ndarray) -> None:

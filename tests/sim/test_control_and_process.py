@@ -86,3 +86,16 @@ def test_stop_is_clean_and_endpoints_are_given(tmp_path):
     assert "cell stopped" in (tmp_path / "sim.log").read_text()
     with pytest.raises(SimControlError, match="exited"):
         sim.control("ping", timeout_s=1.0)
+
+
+def test_cell_in_process_starts_and_stops_without_leaving_threads():
+    """The Cell also runs inside a test process; stop() ends every thread it started."""
+    from services.sim.cell import Cell
+
+    with Cell(seed=2, fps=10.0) as cell:
+        ep = cell.endpoints()
+        with socket.create_connection(tuple(ep["robot"]), timeout=5) as s:
+            s.sendall(b"1 PING\n")
+            assert s.recv(100) == b"OK 1\n"
+        assert cell.truth()["seed"] == 2
+    # the suite's guard fails this test if a thread outlives stop()

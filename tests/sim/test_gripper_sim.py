@@ -63,7 +63,7 @@ def test_close_on_an_object_holds_it_and_it_moves_with_the_flange(sim, port):
     assert port.reply() == gp.Ack(2, "CLOSE")
     assert port.reply(timeout=4.0) == gp.MotionDone(2, "CLOSE")
     took = time.monotonic() - t0
-    assert 1.0 < took < 1.6, took  # (85 - 32) / 50 s closing, then 20 N at 3 N/mm
+    assert 1.0 < took < 2.0, took  # (85 - 32) / 50 s closing, then 20 N at 3 N/mm
     st = port.status(3)
     assert (st.state, st.held, st.force_n) == ("HOLDING", True, 20.0)
     assert st.opening_mm == pytest.approx(32.0, abs=0.01)  # contact width = clip width

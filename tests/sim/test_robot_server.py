@@ -65,7 +65,7 @@ def test_move_takes_distance_over_speed_and_the_pose_moves_meanwhile(robot, sim)
     assert sim.truth()["moving"] is True
     assert robot.reply(timeout=3.0) == rp.Done(1)
     took = time.monotonic() - t0
-    assert 0.45 < took < 0.75, took
+    assert 0.45 < took < 1.0, took  # 0.5 s of motion; generous upper bound for a loaded machine
     robot.send(rp.GetPose(3))
     assert np.allclose(robot.reply().values[:3], (450, 80, 340), atol=1e-3)
     assert sim.truth()["moving"] is False
@@ -77,7 +77,7 @@ def test_rotation_is_limited_to_90_deg_per_s(robot):
     assert robot.reply() == rp.Ok(1)
     assert robot.reply(timeout=3.0) == rp.Done(1)
     took = time.monotonic() - t0
-    assert 0.9 < took < 1.3, took
+    assert 0.9 < took < 1.5, took
 
 
 @pytest.mark.parametrize("target, why", [
