@@ -254,9 +254,12 @@ class RatioMatcher:
 
     Notes
     -----
-    A brute-force matcher: with a few hundred model descriptors and about a thousand
-    frame descriptors it is exact and, in OpenCV's SIMD code, as fast as a FLANN
-    forest of that size (measured on this project's frames; see benchmarks/identify.py).
+    Exact (brute-force) nearest neighbours. For L2 the squared distances come from one
+    matrix product, ``|q|^2 + |t|^2 - 2 q t^T``, and the two nearest per row from two
+    minimum passes: with a few hundred model descriptors and about a thousand frame
+    descriptors this measured about three times faster than ``cv2.BFMatcher.knnMatch``
+    plus unpacking its ``DMatch`` lists in Python (one core, 800 x 150 descriptors). Binary
+    descriptors use ``cv2.BFMatcher`` with the Hamming norm.
     """
 
     def __init__(self, train_descriptors: np.ndarray, *, norm: int) -> None:
@@ -268,7 +271,11 @@ class RatioMatcher:
             raise ValueError(f"descriptors for this norm must be {np.dtype(want)}, got {d.dtype}")
         self._train = np.ascontiguousarray(d)
         self._norm = norm
-        self._bf = cv2.BFMatcher(norm, crossCheck=False)
+        if norm == cv2.NORM_L2:
+            self._train_t = np.ascontiguousarray(self._train.T)
+            self._train_sq = np.einsum("ij,ij->i", self._train, self._train)
+        else:
+            self._bf = cv2.BFMatcher(norm, crossCheck=False)
 
     def __len__(self) -> int:
         return int(self._train.shape[0])
@@ -287,7 +294,7 @@ class RatioMatcher:
         Returns
         -------
         (K, 2) int32
-            Rows (query index, train index) of the kept matches.
+            Rows (query index, train index) of the kept matches, by query index.
         """
         if not 0.0 < ratio < 1.0:
             raise ValueError(f"ratio must be in (0, 1), got {ratio!r}")
@@ -297,7 +304,19 @@ class RatioMatcher:
         if q.dtype != self._train.dtype or q.shape[1] != self._train.shape[1]:
             raise ValueError(f"query descriptors {q.shape} {q.dtype} do not fit the model's "
                              f"{self._train.shape} {self._train.dtype}")
-        knn = self._bf.knnMatch(q, self._train, k=2)
-        rows = [(m[0].queryIdx, m[0].trainIdx) for m in knn
-                if len(m) == 2 and m[0].distance < ratio * m[1].distance]
-        return np.array(rows, dtype=np.int32).reshape(-1, 2)
+        if self._norm != cv2.NORM_L2:
+            knn = self._bf.knnMatch(q, self._train, k=2)
+            rows = [(m[0].queryIdx, m[0].trainIdx) for m in knn
+                    if len(m) == 2 and m[0].distance < ratio * m[1].distance]
+            return np.array(rows, dtype=np.int32).reshape(-1, 2)
+        d2 = q @ self._train_t
+        d2 *= -2.0
+        d2 += self._train_sq[None, :]
+        d2 += np.einsum("ij,ij->i", q, q)[:, None]
+        rows = np.arange(len(q))
+        best = np.argmin(d2, axis=1)
+        d_best = np.maximum(d2[rows, best], 0.0)
+        d2[rows, best] = np.inf
+        d_second = np.maximum(d2.min(axis=1), 0.0)
+        keep = d_best < (ratio * ratio) * d_second      # d1 < ratio * d2, squared
+        return np.stack([np.flatnonzero(keep), best[keep]], axis=1).astype(np.int32)

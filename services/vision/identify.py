@@ -45,6 +45,17 @@ __all__ = ["DEFAULT_DETECTOR", "OutlineLimits", "Identifier", "identify", "outli
 #: The paper's detector, with settings.vision's default Hessian threshold.
 DEFAULT_DETECTOR = DetectorSettings.of("SURF")
 
+# USAC (Raguram et al., "USAC: a universal framework for random sample consensus",
+# PAMI 2013): RANSAC with an SPRT test of each hypothesis and local optimisation, with
+# the same reprojection threshold as classic RANSAC. On match sets holding no instance
+# (every model's last search round, and every absent model's first) OpenCV's classic
+# cv2.RANSAC runs all maxIters hypotheses, about 30 ms for 2000; USAC's SPRT drops
+# them in well under a millisecond. USAC_FAST (lighter local optimisation) measured
+# fastest of the USAC presets on the sim's frames, for the same detections
+# (20 models, 8 frames: RANSAC 812, USAC_DEFAULT 33, USAC_ACCURATE 19, USAC_FAST 12 ms
+# of homography time per frame on a loaded 2-core machine). Seeded: deterministic.
+_ROBUST = cv2.USAC_FAST
+
 _EMPTY2 = np.zeros((0, 2), np.float32)
 _EMPTY2.setflags(write=False)
 _EMPTYB = np.zeros(0, bool)
@@ -320,7 +331,7 @@ class Identifier:
                                     f"{n} matches < {need} needed", mp, fp, np.zeros(n, bool)))
                 break
             t1 = time.perf_counter()
-            hom, mask = cv2.findHomography(mp, fp, cv2.RANSAC, self.ransac_px,
+            hom, mask = cv2.findHomography(mp, fp, _ROBUST, self.ransac_px,
                                            maxIters=2000, confidence=0.995)
             if hom is None or mask is None or not np.all(np.isfinite(hom)):
                 hom_ms = (time.perf_counter() - t1) * 1e3

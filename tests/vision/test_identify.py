@@ -6,11 +6,12 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import cv2
 import numpy as np
 import pytest
 
 from services.vision import identify as identify_mod
-from services.vision.features import DetectorSettings
+from services.vision.features import DetectorSettings, RatioMatcher
 from services.vision.histogram import back_project
 from services.vision.identify import Identifier, OutlineLimits, outline_problem
 from services.vision.models import Thresholds, teach
@@ -188,6 +189,25 @@ def test_bad_input_is_refused_with_what_arrived(identifier, yellow):
         identifier.identify(synthetic.table(), names=["nope"])
     with pytest.raises(ValueError, match="unique"):
         Identifier([yellow, yellow], detector=SIFT)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_ratio_matcher_equals_opencv_brute_force_knn(seed):
+    rng = np.random.default_rng(seed)
+    frame = rng.random((700, 64), np.float32)
+    frame /= np.linalg.norm(frame, axis=1, keepdims=True)
+    noisy = frame[rng.choice(700, 90)] + rng.normal(0, 0.03, (90, 64)).astype(np.float32)
+    model = np.vstack([noisy, rng.random((60, 64), np.float32)]).astype(np.float32)
+    ours = RatioMatcher(model, norm=cv2.NORM_L2).match(frame, ratio=0.75)
+    knn = cv2.BFMatcher(cv2.NORM_L2).knnMatch(frame, model, k=2)
+    ref = np.array([(m[0].queryIdx, m[0].trainIdx) for m in knn
+                    if m[0].distance < 0.75 * m[1].distance]).reshape(-1, 2)
+    assert len(ref) > 50
+    np.testing.assert_array_equal(ours, ref)
+    with pytest.raises(ValueError, match="ratio"):
+        RatioMatcher(model, norm=cv2.NORM_L2).match(frame, ratio=1.0)
+    with pytest.raises(ValueError, match="do not fit"):
+        RatioMatcher(model, norm=cv2.NORM_L2).match(frame[:, :32], ratio=0.7)
 
 
 def test_outline_checks():
