@@ -73,14 +73,12 @@ def inside(pts: np.ndarray, shape) -> np.ndarray:
 
 
 def nearest(a: np.ndarray, b: np.ndarray):
-    """For each row of a, index of and distance to the nearest row of b (chunked)."""
-    idx = np.empty(len(a), np.int64)
-    dist = np.empty(len(a))
-    for s in range(0, len(a), 2048):
-        d2 = ((a[s:s + 2048, None, :] - b[None, :, :]) ** 2).sum(-1)
-        j = d2.argmin(1)
-        idx[s:s + 2048] = j
-        dist[s:s + 2048] = np.sqrt(d2[np.arange(len(j)), j])
+    """For each row of a (N, 2), index of and distance to the nearest row of b."""
+    if len(a) == 0 or len(b) == 0:
+        return np.zeros(len(a), np.int64), np.full(len(a), np.inf)
+    m = cv2.BFMatcher(cv2.NORM_L2).match(a.astype(np.float32), b.astype(np.float32))
+    idx = np.array([x.trainIdx for x in m], np.int64)
+    dist = np.linalg.norm(a - b[idx], axis=1)
     return idx, dist
 
 

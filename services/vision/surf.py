@@ -48,7 +48,7 @@ __all__ = ["Surf"]
 
 # Interpolated extrema whose offset exceeds this (in sample units, any of x, y, scale)
 # are rejected (§3.4, after Brown & Lowe 2002).
-_MAX_OFFSET = 0.5
+_MAX_OFFSET = 1.0
 # Sliding orientation window (§4.1): pi/3 wide, moved in steps of 360/_ORI_BINS degrees.
 _ORI_BINS = 72
 _ORI_WINDOW = _ORI_BINS // 6
@@ -106,15 +106,17 @@ def _check_mask(mask: object, shape: tuple[int, int]) -> np.ndarray | None:
 
 
 # ----------------------------------------------------------------------------------
-# pyramid of block-averaged images
+# pyramid of block-averaged images (§3.3)
 # ----------------------------------------------------------------------------------
 
 class _Pyramid:
-    """Level ``o`` is the image averaged over 2**o x 2**o blocks (float32, level 0 is
-    the uint8 input). Its pixel ``j`` is centred on full-resolution coordinate
-    ``2**o * j + (2**o - 1) / 2``. Box sums over block-aligned boxes are exact, so the
-    filters of octave ``o`` (sides multiple of 2**o) are evaluated on level ``o`` at
-    the octave's sampling step 2**o (§3.3).
+    """Level ``o`` is the image averaged over 2**o x 2**o blocks (float32; level 0 is
+    the uint8 input). Level pixel ``j`` covers full-resolution pixels
+    ``g*j ... g*j + g - 1`` (``g = 2**o``), centre ``g*j + (g - 1)/2``. Every box filter
+    of octave ``o`` has sides that are multiples of g (§3.3: filter sizes and sampling
+    step double per octave; as in OpenCV the base 9x9 pattern is scaled by ``2**o``),
+    so it is an exact box sum on level ``o`` - equivalent to evaluating it on the
+    integral image (§3.1) at the octave's sampling step.
     """
 
     def __init__(self, gray: np.ndarray):
@@ -143,77 +145,51 @@ class _Pyramid:
 # detector: Fast-Hessian (§3)
 # ----------------------------------------------------------------------------------
 
-def _hessian_layers(img: np.ndarray, n_layers: int) -> list[np.ndarray]:
-    """Determinant-of-Hessian responses of one octave (§3.2-§3.3).
+_BT = cv2.BORDER_REPLICATE
+
+
+def _lobes(l0: int, gap: bool) -> np.ndarray:
+    """1-D lobe kernel: [+1]*l0 [-2]*l0 [+1]*l0, or [-1]*l0 [0] [+1]*l0 (Dxy)."""
+    if gap:
+        return np.r_[-np.ones(l0), 0.0, np.ones(l0)].astype(np.float32)
+    return np.r_[np.ones(l0), -2.0 * np.ones(l0), np.ones(l0)].astype(np.float32)
+
+
+def _hessian_layer(img: np.ndarray, L: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Box-filter second derivatives Dxx, Dyy, Dxy for filter side ``L`` (§3.2, fig. 1).
 
     Parameters
     ----------
-    img : ndarray, uint8 or float32, (h, w)
-        The octave's pyramid level (integral-image box sums are computed with
-        ``cv2.boxFilter``, which is a running box sum: O(1) per pixel and filter, §3.1
-        eq. (1)).
-    n_layers : int
-        Number of filters, ``n_octave_layers + 2``. Filter ``k`` has side
-        ``L = 9 + 6k`` level pixels, lobes of ``l0 = L / 3`` and cross-lobe width
-        ``2*l0 - 1``; Dxy has four ``l0 x l0`` lobes around a one-pixel gap (fig. 1 & 3).
+    img : ndarray uint8 or float32 (h, w), a pyramid level.
+    L : int
+        Filter side in level pixels, ``9 + 6k``: lobes ``l0 = L/3`` long and
+        ``2*l0 - 1`` wide for Dxx / Dyy (weights +1 -2 +1), four ``l0 x l0`` lobes
+        around a one-pixel gap for Dxy (weights +1 / -1).
 
     Returns
     -------
-    list of ndarray, float32, (h, w)
-        ``det = (Dxx*Dyy - (0.9*Dxy)**2) / L**4`` per layer (eq. (4), responses normalised
-        by the filter area).  Values where the filter leaves the image use replicated
-        border pixels; the caller ignores them.
+    dxx, dyy, dxy : ndarray float32 (h, w)
+        Each box sum divided by the box's own area (as OpenCV does, which fixes what
+        ``hessian_threshold`` means). The box filters are separable; they are evaluated
+        with ``cv2.sepFilter2D`` (the cross-lobe box and the three lobes are 1-D
+        kernels), which on this hardware is faster than the four-lookup integral-image
+        form of §3.1 for these sizes and gives the same sums.
     """
-    h, w = img.shape
-    pad = (9 + 6 * (n_layers - 1)) // 2
-    imgp = cv2.copyMakeBorder(img, pad, pad, pad, pad, cv2.BORDER_REPLICATE)
-    inner = (slice(pad, pad + h), slice(pad, pad + w))
-    out = []
-    bt = cv2.BORDER_REPLICATE
-    for k in range(n_layers):
-        L = 9 + 6 * k
-        l0 = L // 3
-        wd = 2 * l0 - 1
-        big = cv2.boxFilter(imgp, cv2.CV_32F, (L, wd), normalize=False, borderType=bt)
-        mid = cv2.boxFilter(imgp, cv2.CV_32F, (l0, wd), normalize=False, borderType=bt)
-        dxx = cv2.scaleAdd(mid[inner], -3.0, big[inner])
-        big = cv2.boxFilter(imgp, cv2.CV_32F, (wd, L), normalize=False, borderType=bt)
-        mid = cv2.boxFilter(imgp, cv2.CV_32F, (wd, l0), normalize=False, borderType=bt)
-        dyy = cv2.scaleAdd(mid[inner], -3.0, big[inner])
-        b = cv2.boxFilter(imgp, cv2.CV_32F, (l0, l0), normalize=False, borderType=bt)
-        d = (l0 + 1) // 2
-        lo = slice(pad - d, pad - d + h), slice(pad - d, pad - d + w)
-        hi = slice(pad + d, pad + d + h), slice(pad + d, pad + d + w)
-        dxy = cv2.add(b[lo[0], lo[1]], b[hi[0], hi[1]])
-        dxy = cv2.subtract(dxy, b[lo[0], hi[1]])
-        dxy = cv2.subtract(dxy, b[hi[0], lo[1]])
-        # each box's sum is divided by that box's own area (as OpenCV's SURF does)
-        det = cv2.multiply(dxx, dyy, scale=1.0 / float(l0 * wd) ** 2)
-        det = cv2.scaleAdd(cv2.multiply(dxy, dxy, scale=1.0 / float(l0 * l0) ** 2), -0.81, det)
-        out.append(det)
-    return out
-
-
-def _trace_sign(img: np.ndarray, xs: np.ndarray, ys: np.ndarray, L: np.ndarray) -> np.ndarray:
-    """Sign of the Laplacian ``Dxx + Dyy`` (§4.3) at integer level positions, from the
-    integral image (§3.1). Returns int32 +1 (dark blob) / -1 (bright blob)."""
-    ii = cv2.integral(img, sdepth=cv2.CV_64F)
-    h, w = img.shape
-
-    def box(x0, y0, x1, y1):  # inclusive pixel ranges, clipped to the image
-        x0 = np.clip(x0, 0, w)
-        x1 = np.clip(x1 + 1, 0, w)
-        y0 = np.clip(y0, 0, h)
-        y1 = np.clip(y1 + 1, 0, h)
-        return ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0]
-
-    half = (L - 1) // 2
     l0 = L // 3
-    hl = (l0 - 1) // 2
-    hw = l0 - 1  # half of the cross-lobe width 2*l0 - 1
-    dxx = box(xs - half, ys - hw, xs + half, ys + hw) - 3 * box(xs - hl, ys - hw, xs + hl, ys + hw)
-    dyy = box(xs - hw, ys - half, xs + hw, ys + half) - 3 * box(xs - hw, ys - hl, xs + hw, ys + hl)
-    return np.where(dxx + dyy > 0, 1, -1).astype(np.int32)
+    wd = 2 * l0 - 1
+    a_xx = 1.0 / (l0 * wd)
+    box = np.full(wd, a_xx, np.float32)
+    lob = _lobes(l0, False)
+    dxx = cv2.sepFilter2D(img, cv2.CV_32F, lob, box, borderType=_BT)
+    dyy = cv2.sepFilter2D(img, cv2.CV_32F, box, lob, borderType=_BT)
+    gxy = _lobes(l0, True) * np.float32(1.0 / l0)
+    dxy = cv2.sepFilter2D(img, cv2.CV_32F, gxy, gxy, borderType=_BT)
+    return dxx, dyy, dxy
+
+
+def _det(dxx: np.ndarray, dyy: np.ndarray, dxy: np.ndarray) -> np.ndarray:
+    """``det = Dxx*Dyy - (0.9*Dxy)**2`` (§3.2, eq. (4)); float32."""
+    return cv2.scaleAdd(cv2.multiply(dxy, dxy), -0.81, cv2.multiply(dxx, dyy))
 
 
 @dataclass
@@ -239,7 +215,7 @@ class _Points:
     def concat(parts: list[_Points]) -> _Points:
         if not parts:
             e = np.zeros(0)
-            ei = np.zeros(0, np.int32)
+            ei = np.zeros(0, np.int64)
             return _Points(e, e, e, e, e, ei, ei)
         return _Points(*(np.concatenate([getattr(p, f) for p in parts]) for f in
                          ("x", "y", "size", "angle", "response", "octave", "class_id")))
@@ -263,32 +239,47 @@ class _Points:
         return _Points(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], oc[:, 0], oc[:, 1])
 
 
+_KERN3 = np.ones((3, 3), np.uint8)
+
+
 def _detect_octave(img: np.ndarray, o: int, n_octave_layers: int, threshold: float) -> _Points:
-    """Find, in one octave, the scale-space maxima of det (§3.4): 3x3x3 non-maximum
-    suppression (``cv2.dilate`` per layer, compared with the neighbouring layers),
-    threshold on det, then the quadratic (Taylor) interpolation of position and scale of
-    Brown & Lowe (§3.4): offset = -H^-1 g from finite differences."""
+    """Find, in one octave, the scale-space maxima of det (§3.4).
+
+    3x3x3 non-maximum suppression (``cv2.dilate`` of the element-wise maximum of three
+    neighbouring layers), threshold on det, then the quadratic (Taylor) interpolation of
+    position and scale of Brown & Lowe (§3.4): offset = -H^-1 g from finite
+    differences; candidates whose offset exceeds ``_MAX_OFFSET`` sample steps in any
+    coordinate are dropped. Candidates lie where the next-larger filter fits inside the
+    image. The Laplacian sign (§4.3) is read from the same layer's Dxx + Dyy.
+    """
     h, w = img.shape
-    dets = _hessian_layers(img, n_octave_layers + 2)
-    kern = np.ones((3, 3), np.uint8)
-    thr = np.nextafter(np.float32(threshold), np.float32(np.inf))
+    g = 1 << o
+    nl = n_octave_layers + 2
+    if min(h, w) <= 2 * ((9 + 6 * 2) // 2 + 1):
+        return _Points.concat([])
+    dets, traces = [], []
+    for k in range(nl):
+        if k > 1 and min(h, w) <= 2 * ((9 + 6 * k) // 2 + 1):
+            break  # no candidate layer can use this one
+        dxx, dyy, dxy = _hessian_layer(img, 9 + 6 * k)
+        dets.append(_det(dxx, dyy, dxy))
+        traces.append((dxx, dyy))
+    thr = float(np.nextafter(np.float32(threshold), np.float32(np.inf)))
     parts = []
-    g = 2 ** o
-    for k in range(1, n_octave_layers + 1):
+    for k in range(1, min(n_octave_layers, len(dets) - 2) + 1):
         margin = (9 + 6 * (k + 1)) // 2 + 1
         if h <= 2 * margin or w <= 2 * margin:
             continue
         r = (slice(margin - 1, h - margin + 1), slice(margin - 1, w - margin + 1))
         m3 = cv2.max(cv2.max(dets[k - 1][r], dets[k][r]), dets[k + 1][r])
-        m3 = cv2.dilate(m3, kern, borderType=cv2.BORDER_REPLICATE)
-        c = dets[k][r]
-        ok = c >= cv2.max(m3, float(thr))
-        ok = ok[1:-1, 1:-1]
-        yy, xx = np.nonzero(ok)
-        if yy.size == 0:
+        m3 = cv2.dilate(m3, _KERN3)
+        ok = cv2.compare(dets[k][r], cv2.max(m3, thr), cv2.CMP_GE)[1:-1, 1:-1]
+        nz = cv2.findNonZero(np.ascontiguousarray(ok))
+        if nz is None:
             continue
-        yy = yy + margin
-        xx = xx + margin
+        nz = nz.reshape(-1, 2)
+        xx = nz[:, 0].astype(np.int64) + margin
+        yy = nz[:, 1].astype(np.int64) + margin
         # 27-neighbourhood values, gathered by flat index
         base = yy * w + xx
         v = np.empty((3, 3, 3, yy.size), np.float64)
@@ -296,7 +287,7 @@ def _detect_octave(img: np.ndarray, o: int, n_octave_layers: int, threshold: flo
             flat = dets[k - 1 + dl].ravel()
             for dy in range(3):
                 for dx in range(3):
-                    v[dl, dy, dx] = flat[base + (dy - 1) * w + (dx - 1)]
+                    v[dl, dy, dx] = flat[base + ((dy - 1) * w + (dx - 1))]
         c0 = v[1, 1, 1]
         gx = (v[1, 1, 2] - v[1, 1, 0]) * 0.5
         gy = (v[1, 2, 1] - v[1, 0, 1]) * 0.5
@@ -307,15 +298,14 @@ def _detect_octave(img: np.ndarray, o: int, n_octave_layers: int, threshold: flo
         hxy = (v[1, 2, 2] - v[1, 2, 0] - v[1, 0, 2] + v[1, 0, 0]) * 0.25
         hxs = (v[2, 1, 2] - v[2, 1, 0] - v[0, 1, 2] + v[0, 1, 0]) * 0.25
         hys = (v[2, 2, 1] - v[2, 0, 1] - v[0, 2, 1] + v[0, 0, 1]) * 0.25
-        # solve H d = -g by Cramer's rule, vectorised
-        a11, a12, a13, a22, a23, a33 = hxx, hxy, hxs, hyy, hys, hss
-        c11 = a22 * a33 - a23 * a23
-        c12 = a13 * a23 - a12 * a33
-        c13 = a12 * a23 - a13 * a22
-        c22 = a11 * a33 - a13 * a13
-        c23 = a12 * a13 - a11 * a23
-        c33 = a11 * a22 - a12 * a12
-        dt = a11 * c11 + a12 * c12 + a13 * c13
+        # solve H d = -g (3x3, symmetric) by the adjugate, vectorised
+        c11 = hyy * hss - hys * hys
+        c12 = hxs * hys - hxy * hss
+        c13 = hxy * hys - hxs * hyy
+        c22 = hxx * hss - hxs * hxs
+        c23 = hxy * hxs - hxx * hys
+        c33 = hxx * hyy - hxy * hxy
+        dt = hxx * c11 + hxy * c12 + hxs * c13
         good = np.abs(dt) > 1e-30
         dt = np.where(good, dt, 1.0)
         ox = -(c11 * gx + c12 * gy + c13 * gs) / dt
@@ -325,7 +315,8 @@ def _detect_octave(img: np.ndarray, o: int, n_octave_layers: int, threshold: flo
         if not good.any():
             continue
         xx, yy, ox, oy, os_, c0 = xx[good], yy[good], ox[good], oy[good], os_[good], c0[good]
-        cls = _trace_sign(img, xx, yy, np.full(xx.shape, 9 + 6 * k))
+        fl = yy * w + xx
+        tr = traces[k][0].ravel()[fl] + traces[k][1].ravel()[fl]
         n = xx.size
         parts.append(_Points(
             x=g * (xx + ox) + (g - 1) * 0.5,
@@ -334,7 +325,7 @@ def _detect_octave(img: np.ndarray, o: int, n_octave_layers: int, threshold: flo
             angle=np.zeros(n),
             response=c0,
             octave=np.full(n, o, np.int64),
-            class_id=cls.astype(np.int64),
+            class_id=np.where(tr > 0, 1, -1).astype(np.int64),
         ))
     return _Points.concat(parts)
 
@@ -345,9 +336,10 @@ def _detect_octave(img: np.ndarray, o: int, n_octave_layers: int, threshold: flo
 
 class _HaarMaps:
     """Whole-level Haar wavelet responses dx, dy (§4: "Haar wavelet responses in x and
-    y direction", computed from box sums, §3.1) for a wavelet of side ``h`` level
-    pixels, cached per (level, h) and sampled at arbitrary sub-pixel positions with
-    bilinear ``cv2.remap``. dx is (right half - left half), dy (lower - upper)."""
+    y direction"; box sums, §3.1, here as separable ``cv2.sepFilter2D`` passes) for a
+    wavelet of side ``h`` level pixels, cached per (level, h) and sampled at sub-pixel
+    positions with bilinear ``cv2.remap``. dx = right half - left half, dy = lower
+    half - upper half."""
 
     def __init__(self, pyr: _Pyramid):
         self.pyr = pyr
@@ -355,31 +347,25 @@ class _HaarMaps:
 
     def get(self, o: int, hsz: int) -> tuple[np.ndarray, np.ndarray, float]:
         """Return ``(dx, dy, origin)``: map index ``(i, j)`` lies at level coordinates
-        ``(j + origin, i + origin)``."""
+        ``(x, y) = (j + origin, i + origin)`` (level pixel centres are integers)."""
         key = (o, hsz)
         hit = self.cache.get(key)
         if hit is not None:
             return hit
         img = self.pyr.level(o)
         m = hsz // 2
-        pad = m + 1
-        imgp = cv2.copyMakeBorder(img, pad, pad, pad, pad, cv2.BORDER_REPLICATE)
-        hp, wp = imgp.shape
-        bt = cv2.BORDER_REPLICATE
         if hsz % 2 == 0:
-            # centres on pixel corners: x + 0.5 integer
-            b = cv2.boxFilter(imgp, cv2.CV_32F, (m, hsz), anchor=(0, m), normalize=False, borderType=bt)
-            dx = cv2.subtract(b[m:, m:], b[m:, :wp - m])
-            b = cv2.boxFilter(imgp, cv2.CV_32F, (hsz, m), anchor=(m, 0), normalize=False, borderType=bt)
-            dy = cv2.subtract(b[m:, m:], b[:hp - m, m:])
-            origin = m - pad - 0.5
+            # even side: centred on pixel corners, taps x-m .. x+m-1 -> origin -0.5
+            k1 = np.r_[-np.ones(m), np.ones(m)].astype(np.float32)
+            origin = -0.5
         else:
-            # centres on pixel centres; the central column/row cancels out
-            b = cv2.boxFilter(imgp, cv2.CV_32F, (m, hsz), anchor=(0, m), normalize=False, borderType=bt)
-            dx = cv2.subtract(b[m:hp - 1, m + 1:], b[m:hp - 1, :wp - 1 - m])
-            b = cv2.boxFilter(imgp, cv2.CV_32F, (hsz, m), anchor=(m, 0), normalize=False, borderType=bt)
-            dy = cv2.subtract(b[m + 1:, m:wp - 1], b[:hp - 1 - m, m:wp - 1])
-            origin = float(m - pad)
+            # odd side: centred on pixels; the central column / row cancels out
+            k1 = np.r_[-np.ones(m), 0.0, np.ones(m)].astype(np.float32)
+            origin = 0.0
+        kb = np.ones(hsz, np.float32)
+        anchor = (m, m)
+        dx = cv2.sepFilter2D(img, cv2.CV_32F, k1, kb, anchor=anchor, borderType=_BT)
+        dy = cv2.sepFilter2D(img, cv2.CV_32F, kb, k1, anchor=anchor, borderType=_BT)
         out = (dx, dy, origin)
         self.cache[key] = out
         return out
@@ -406,57 +392,68 @@ def _grouped(keys: np.ndarray):
             yield u, np.flatnonzero(keys == u)
 
 
-def _sample(maps: _HaarMaps, o_arr, h_arr, kx, ky, s, offx, offy, rot=None):
-    """Sample dx, dy for N keypoints at M offsets each.
+def _sample(maps: _HaarMaps, o_arr, h_arr, kx, ky, s, offx, offy, rot=None, out=None):
+    """Sample the Haar responses dx, dy for N keypoints at M offsets each.
 
     Parameters
     ----------
+    maps : _HaarMaps
+    o_arr, h_arr : ndarray int (N,)
+        Pyramid level and wavelet side (level pixels) per keypoint (``_buckets``).
     kx, ky, s : ndarray (N,)
-        Keypoint centres (full-res) and scales.
+        Keypoint centres (full resolution) and scales.
     offx, offy : ndarray float32 (M,)
         Sample offsets in units of s, in the keypoint frame.
     rot : (cos, sin) ndarrays (N,) or None
-        Rotation of the sample grid (§4.2: "square region oriented along the
-        orientation").
+        Rotation of the sample grid (§4.2: the square region is oriented along the
+        dominant orientation).
+    out : (dx, dy) float32 (N, M) arrays to fill, or None.
 
     Returns
     -------
-    dx, dy : ndarray float32 (N, M), image-axis Haar responses.
+    dx, dy : ndarray float32 (N, M), Haar responses along the image axes; zero where a
+    sample falls outside the image.
+
+    One bilinear ``cv2.remap`` per (level, wavelet side) bucket and component.
     """
     n, mm = kx.shape[0], offx.shape[0]
-    dxo = np.empty((n, mm), np.float32)
-    dyo = np.empty((n, mm), np.float32)
+    if out is None:
+        out = (np.empty((n, mm), np.float32), np.empty((n, mm), np.float32))
+    dxo, dyo = out
     key = o_arr * 4096 + h_arr
     q = np.stack([np.ones(mm, np.float32), offx, offy]).astype(np.float32)  # (3, M)
     for kk, idx in _grouped(key):
         o, hsz = divmod(int(kk), 4096)
         dxm, dym, origin = maps.get(o, hsz)
-        g = 2.0 ** o
-        cx = (kx[idx] - (g - 1) * 0.5) / g - origin
-        cy = (ky[idx] - (g - 1) * 0.5) / g - origin
+        g = float(1 << o)
+        nb = (idx.stop - idx.start) if isinstance(idx, slice) else idx.size
+        px = np.empty((nb, 3), np.float32)
+        py = np.empty((nb, 3), np.float32)
         sg = s[idx] / g
+        px[:, 0] = (kx[idx] - (g - 1) * 0.5) / g - origin
+        py[:, 0] = (ky[idx] - (g - 1) * 0.5) / g - origin
         if rot is None:
-            px = np.stack([cx, sg, np.zeros_like(sg)], 1)
-            py = np.stack([cy, np.zeros_like(sg), sg], 1)
+            px[:, 1], px[:, 2] = sg, 0.0
+            py[:, 1], py[:, 2] = 0.0, sg
         else:
             c, sn = rot[0][idx] * sg, rot[1][idx] * sg
-            px = np.stack([cx, c, -sn], 1)
-            py = np.stack([cy, sn, c], 1)
-        mx = px.astype(np.float32) @ q
-        my = py.astype(np.float32) @ q
-        for a in range(0, mx.shape[0], 30000):  # remap's map size limit is SHRT_MAX
-            sl = slice(a, a + 30000)
-            rx = cv2.remap(dxm, mx[sl], my[sl], cv2.INTER_LINEAR,
-                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            ry = cv2.remap(dym, mx[sl], my[sl], cv2.INTER_LINEAR,
-                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            px[:, 1], px[:, 2] = c, -sn
+            py[:, 1], py[:, 2] = sn, c
+        mx = px @ q
+        my = py @ q
+        for a in range(0, nb, 30000):  # remap's map size limit is SHRT_MAX
+            sl = slice(a, min(nb, a + 30000))
             if isinstance(idx, slice):
-                base = idx.start + a
-                dxo[base:base + rx.shape[0]] = rx
-                dyo[base:base + rx.shape[0]] = ry
+                rows = slice(idx.start + sl.start, idx.start + sl.stop)
+                cv2.remap(dxm, mx[sl], my[sl], cv2.INTER_LINEAR, dst=dxo[rows],
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                cv2.remap(dym, mx[sl], my[sl], cv2.INTER_LINEAR, dst=dyo[rows],
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
             else:
-                dxo[idx[sl]] = rx
-                dyo[idx[sl]] = ry
+                dxo[idx[sl]] = cv2.remap(dxm, mx[sl], my[sl], cv2.INTER_LINEAR,
+                                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                dyo[idx[sl]] = cv2.remap(dym, mx[sl], my[sl], cv2.INTER_LINEAR,
+                                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     return dxo, dyo
 
 
@@ -478,35 +475,39 @@ _DESC_W[np.arange(400), _SUB] = _DESC_G
 
 
 def _orientation(maps: _HaarMaps, max_level: int, pts: _Points) -> np.ndarray:
-    """Dominant orientation (§4.1), degrees in [0, 360).
+    """Dominant orientation (§4.1), degrees in [0, 360), image axes (y down).
 
     Haar responses of side 4s at the 113 sample points (spacing s) within radius 6s,
     weighted by a Gaussian (sigma = 2s) centred on the keypoint; the response vectors are
-    summed inside a sliding angular window of pi/3 (evaluated every 360/_ORI_BINS
-    degrees through a weighted angle histogram and a circular running sum); the longest
-    sum gives the orientation.
+    summed inside a sliding angular window of pi/3, moved in steps of 360/_ORI_BINS
+    degrees (a weighted angle histogram and a circular running sum, for all keypoints
+    at once); the longest sum gives the orientation.
     """
     n = len(pts)
+    if n == 0:
+        return np.zeros(0)
     s = pts.size * (1.2 / 9.0)
     o, hsz = _buckets(4.0 * s, max_level)
     dx, dy = _sample(maps, o, hsz, pts.x, pts.y, s, _ORI_X, _ORI_Y)
     dx *= _ORI_W
     dy *= _ORI_W
     ang = cv2.phase(dx, dy, angleInDegrees=True)  # [0, 360]
-    b = (ang * (_ORI_BINS / 360.0)).astype(np.int64)
-    b[b >= _ORI_BINS] -= _ORI_BINS
-    b += (np.arange(n) * _ORI_BINS)[:, None]
-    hx = np.bincount(b.ravel(), dx.ravel(), n * _ORI_BINS).reshape(n, _ORI_BINS)
-    hy = np.bincount(b.ravel(), dy.ravel(), n * _ORI_BINS).reshape(n, _ORI_BINS)
-    wx = np.zeros((n, _ORI_BINS + _ORI_WINDOW))
-    wy = np.zeros((n, _ORI_BINS + _ORI_WINDOW))
-    np.cumsum(np.concatenate([hx, hx[:, :_ORI_WINDOW - 1]], 1), 1, out=wx[:, 1:])
-    np.cumsum(np.concatenate([hy, hy[:, :_ORI_WINDOW - 1]], 1), 1, out=wy[:, 1:])
-    sx = wx[:, _ORI_WINDOW:] - wx[:, :_ORI_BINS]
-    sy = wy[:, _ORI_WINDOW:] - wy[:, :_ORI_BINS]
-    best = np.argmax(sx * sx + sy * sy, axis=1)
-    r = np.arange(n)
-    a = np.degrees(np.arctan2(sy[r, best], sx[r, best]))
+    b = \
+        (ang * np.float32(_ORI_BINS / 360.0)).astype(np.int32)
+    b[b >= _ORI_BINS] = 0
+    b += (np.arange(n, dtype=np.int32) * _ORI_BINS)[:, None]
+    bf = b.ravel()
+    hist = np.bincount(bf, dx.ravel(), n * _ORI_BINS) + 1j * np.bincount(bf, dy.ravel(), n * _ORI_BINS)
+    hist = hist.reshape(n, _ORI_BINS)
+    W = _ORI_WINDOW
+    c = np.empty((n, _ORI_BINS + W), np.complex128)
+    c[:, 0] = 0
+    np.cumsum(hist, axis=1, out=c[:, 1:_ORI_BINS + 1])
+    c[:, _ORI_BINS + 1:] = c[:, _ORI_BINS:_ORI_BINS + 1] + c[:, 1:W]
+    win = c[:, W:] - c[:, :_ORI_BINS]  # window starting at bin j: bins j .. j+W-1
+    best = np.argmax(win.real ** 2 + win.imag ** 2, axis=1)
+    v = win[np.arange(n), best]
+    a = np.degrees(np.arctan2(v.imag, v.real))
     a = np.where(a < 0, a + 360.0, a)
     return np.where(a >= 360.0, 0.0, a)
 
@@ -517,10 +518,11 @@ def _descriptors(maps: _HaarMaps, max_level: int, pts: _Points, extended: bool) 
     The 20s window, rotated to the keypoint's angle, holds 4x4 sub-regions of 5x5
     samples; Haar responses of side 2s are sampled with one ``cv2.remap`` per
     (pyramid level, wavelet side) bucket, rotated into the keypoint frame
-    (u along the orientation, v across), Gaussian-weighted (sigma = 3.3s) and summed per
-    sub-region with one matrix product: (sum u, sum v, sum |u|, sum |v|) per sub-region.
-    Extended (§4.2, "SURF-128"): sum u and sum |u| split by the sign of v, sum v and
-    sum |v| split by the sign of u, giving 8 values per sub-region.
+    (u along the orientation, v across it), Gaussian-weighted (sigma = 3.3s) and summed
+    per sub-region by one matrix product with a (400, 16) weight matrix. Per sub-region:
+    (sum u, sum v, sum |u|, sum |v|). Extended (§4.2, SURF-128): (sum u | v<0,
+    sum u | v>=0, sum |u| | v<0, sum |u| | v>=0, sum v | u<0, sum v | u>=0,
+    sum |v| | u<0, sum |v| | u>=0).
     """
     n = len(pts)
     dim = 128 if extended else 64
@@ -530,22 +532,34 @@ def _descriptors(maps: _HaarMaps, max_level: int, pts: _Points, extended: bool) 
     th = np.radians(pts.angle)
     c, sn = np.cos(th), np.sin(th)
     o, hsz = _buckets(2.0 * s, max_level)
-    dx, dy = _sample(maps, o, hsz, pts.x, pts.y, s, _DESC_X, _DESC_Y, rot=(c, sn))
     c32 = c.astype(np.float32)[:, None]
     s32 = sn.astype(np.float32)[:, None]
-    u = dx * c32
-    u += dy * s32
-    v = dy * c32
-    v -= dx * s32
     if not extended:
         buf = np.empty((4, n, 400), np.float32)
-        buf[0] = u
-        buf[1] = v
-        np.abs(u, out=buf[2])
-        np.abs(v, out=buf[3])
-        sums = buf.reshape(4 * n, 400) @ _DESC_W  # (4n, 16)
-        d = sums.reshape(4, n, 16).transpose(1, 2, 0).reshape(n, 64)
+        dx, dy = _sample(maps, o, hsz, pts.x, pts.y, s, _DESC_X, _DESC_Y, rot=(c, sn),
+                         out=(buf[0], buf[1]))
+        u, v = buf[2], buf[3]
+        tmp = np.empty((n, 400), np.float32)
+        np.multiply(dx, c32, out=u)
+        np.multiply(dy, s32, out=tmp)
+        u += tmp
+        np.multiply(dy, c32, out=v)
+        np.multiply(dx, s32, out=tmp)
+        v -= tmp
+        np.abs(u, out=u)
+        np.abs(v, out=v)
+        sums = (buf.reshape(4 * n, 400) @ _DESC_W).reshape(4, n, 16)
+        d = np.empty((n, 16, 4), np.float32)
+        # linear sums rotate like the responses: sum u = c sum dx + s sum dy
+        d[:, :, 0] = sums[0] * c32 + sums[1] * s32
+        d[:, :, 1] = sums[1] * c32 - sums[0] * s32
+        d[:, :, 2] = sums[2]
+        d[:, :, 3] = sums[3]
+        d = d.reshape(n, 64)
     else:
+        dx, dy = _sample(maps, o, hsz, pts.x, pts.y, s, _DESC_X, _DESC_Y, rot=(c, sn))
+        u = dx * c32 + dy * s32
+        v = dy * c32 - dx * s32
         vneg = v < 0
         uneg = u < 0
         au, av = np.abs(u), np.abs(v)
@@ -560,11 +574,10 @@ def _descriptors(maps: _HaarMaps, max_level: int, pts: _Points, extended: bool) 
         np.copyto(buf[6], np.where(uneg, av, zero))
         np.subtract(av, buf[6], out=buf[7])
         sums = buf.reshape(8 * n, 400) @ _DESC_W
-        d = sums.reshape(8, n, 16).transpose(1, 2, 0).reshape(n, 128)
-    d = np.ascontiguousarray(d, dtype=np.float32)
+        d = np.ascontiguousarray(sums.reshape(8, n, 16).transpose(1, 2, 0).reshape(n, 128))
     norm = np.sqrt(np.einsum("ij,ij->i", d, d))
     norm[norm == 0] = 1.0
-    d /= norm[:, None]
+    d /= norm[:, None].astype(np.float32)
     return d
 
 
@@ -701,8 +714,7 @@ class Surf:
         desc = _descriptors(maps, max_level, sp, self._extended)
         inv = np.empty_like(order)
         inv[order] = np.arange(n)
-        out = sp.take(inv)
-        return out, desc[inv]
+        return sp.take(inv), desc[inv]
 
     # ----- cv2.Feature2D interface ---------------------------------------------------
     def detect(self, image: np.ndarray, mask: np.ndarray | None = None) -> tuple[cv2.KeyPoint, ...]:
@@ -723,8 +735,7 @@ class Surf:
         pyr = _Pyramid(gray)
         pts = self._detect_points(pyr, mask)
         if not self._upright and len(pts):
-            maps = _HaarMaps(pyr)
-            pts.angle = _orientation(maps, pyr.max_level(), pts)
+            pts.angle = _orientation(_HaarMaps(pyr), pyr.max_level(), pts)
         return pts.to_keypoints()
 
     def compute(self, image: np.ndarray, keypoints) -> tuple[tuple[cv2.KeyPoint, ...], np.ndarray]:
@@ -775,10 +786,10 @@ class Surf:
 
         gray = _as_gray(image)
         mask = _check_mask(mask, gray.shape)
+        t0 = time.perf_counter()
         pyr = _Pyramid(gray)
         if useProvidedKeypoints:
             return self._compute(pyr, keypoints)
-        t0 = time.perf_counter()
         pts = self._detect_points(pyr, mask)
         t1 = time.perf_counter()
         pts, desc = self._describe_points(pyr, pts)
