@@ -104,6 +104,12 @@ def test_no_object_reports_too_few_matches(identifier):
     assert "matches" in det.detail
 
 
+def test_featureless_frame_reports_too_few_matches(identifier):
+    res = identifier.identify(np.zeros((480, 640, 3), np.uint8))
+    assert len(res.frame_features) == 0
+    assert [d.reason for d in res.detections] == [Rejection.TOO_FEW_MATCHES]
+
+
 def test_other_print_is_not_the_model(identifier):
     res = identifier.identify(synthetic.scene([(_patch(synthetic.YELLOW, seed=77),
                                                 (320, 240), 20.0)], seed=2))
