@@ -25,6 +25,7 @@ and the objects are hidden.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 from dataclasses import dataclass, field
@@ -107,7 +108,9 @@ _DISTRACTORS = (
 )
 
 
+@functools.lru_cache(maxsize=16)
 def _texture_for(kind: _Kind) -> np.ndarray:
+    """The kind's tinted print (cached and read-only: every scene shares it)."""
     w, l_, _ = kind.size_mm
     grey = textures.print_pattern(kind.print_seed, int(round(w * textures.PX_PER_MM)),
                                   int(round(l_ * textures.PX_PER_MM)))
@@ -238,29 +241,42 @@ def _view_centre_on_table(intr: CameraIntrinsics) -> tuple[float, float]:
     return float(p[0]), float(p[1])
 
 
-def _in_home_view(obj: SceneObject, intr: CameraIntrinsics, t_cam_base: np.ndarray,
-                  margin_px: float) -> bool:
-    """All 8 box corners project inside the undistorted home image with ``margin_px``."""
-    pts = obj.box_corners() @ obj.table_matrix()[:3, :3].T + obj.table_matrix()[:3, 3]
-    pc = pts @ t_cam_base[:3, :3].T + t_cam_base[:3, 3]
-    if np.any(pc[:, 2] <= 1.0):
-        return False
-    u = intr.fx * pc[:, 0] / pc[:, 2] + intr.cx
-    v = intr.fy * pc[:, 1] / pc[:, 2] + intr.cy
-    return bool(np.all(u >= margin_px) and np.all(u <= intr.width - 1 - margin_px)
-                and np.all(v >= margin_px) and np.all(v <= intr.height - 1 - margin_px))
+def _box_corners_batch(w: float, l_: float, h: float, x: np.ndarray, y: np.ndarray,
+                       yaw_deg: np.ndarray) -> np.ndarray:
+    """(K, 8, 3) base-frame box corners of K candidate table poses."""
+    hw, hl = w / 2, l_ / 2
+    local = np.array([[-hw, -hl], [hw, -hl], [hw, hl], [-hw, hl]] * 2)
+    z = np.r_[np.zeros(4), np.full(4, h)]
+    c, s_ = np.cos(np.radians(yaw_deg))[:, None], np.sin(np.radians(yaw_deg))[:, None]
+    bx = x[:, None] + c * local[:, 0] - s_ * local[:, 1]
+    by = y[:, None] + s_ * local[:, 0] + c * local[:, 1]
+    return np.stack([bx, by, np.broadcast_to(z, bx.shape)], axis=2)
 
 
-def _rects_overlap(a: np.ndarray, b: np.ndarray) -> bool:
-    """Separating-axis test for two convex (4, 2) quadrilaterals."""
-    for poly in (a, b):
-        for k in range(4):
-            e = poly[(k + 1) % 4] - poly[k]
-            n = np.array([-e[1], e[0]])
-            pa, pb = a @ n, b @ n
-            if pa.max() < pb.min() or pb.max() < pa.min():
-                return False
-    return True
+def _in_home_view(corners: np.ndarray, intr: CameraIntrinsics, t_cam_base: np.ndarray,
+                  margin_px: float) -> np.ndarray:
+    """(K,) bool: all corners of each (K, 8, 3) box project inside the undistorted home
+    image with ``margin_px`` to spare."""
+    pc = corners @ t_cam_base[:3, :3].T + t_cam_base[:3, 3]
+    zc = np.maximum(pc[..., 2], 1e-9)
+    u = intr.fx * pc[..., 0] / zc + intr.cx
+    v = intr.fy * pc[..., 1] / zc + intr.cy
+    ok = (pc[..., 2] > 1.0) & (u >= margin_px) & (u <= intr.width - 1 - margin_px)
+    ok &= (v >= margin_px) & (v <= intr.height - 1 - margin_px)
+    return ok.all(axis=1)
+
+
+def _overlaps(cands: np.ndarray, other: np.ndarray) -> np.ndarray:
+    """(K,) bool: separating-axis test of K convex (K, 4, 2) quads against one (4, 2) quad."""
+    hit = np.ones(len(cands), bool)
+    edges = [cands[:, (k + 1) % 4] - cands[:, k] for k in range(4)]
+    edges += [np.broadcast_to(other[(k + 1) % 4] - other[k], cands[:, 0].shape) for k in range(4)]
+    for e in edges:
+        n = np.stack([-e[:, 1], e[:, 0]], axis=1)  # (K, 2)
+        pa = np.einsum("kij,kj->ki", cands, n)
+        pb = other @ n.T  # (4, K)
+        hit &= ~((pa.max(1) < pb.min(0)) | (pb.max(0) < pa.min(1)))
+    return hit
 
 
 class World:
@@ -318,22 +334,26 @@ class World:
         cx, cy = _view_centre_on_table(intr)
         # Half the footprint of the home view on the table, a bound for sampling.
         half_u, half_v = 150.0, 115.0
-        for _attempt in range(200):
+        batch = 64
+        for _attempt in range(50):
             placed: list[SceneObject] = []
             for kind in kinds:
-                obj = cls._make(kind, 0.0, 0.0, 0.0)
-                for _try in range(300):
-                    obj.x = float(cx + rng.uniform(-half_v, half_v))  # image v runs along base x
-                    obj.y = float(cy + rng.uniform(-half_u, half_u))
-                    obj.yaw_deg = float(rng.uniform(0.0, 360.0))
-                    if not _in_home_view(obj, intr, t_cam_base, VIEW_MARGIN_PX):
-                        continue
-                    grown = obj.footprint(grow_mm=MIN_GAP_MM / 2)
-                    if any(_rects_overlap(grown, o.footprint(grow_mm=MIN_GAP_MM / 2))
-                           for o in placed):
-                        continue
-                    placed.append(obj)
-                    break
+                w, l_, h = kind.size_mm
+                for _try in range(8):
+                    # image v runs along base x, image u along base y
+                    x = cx + rng.uniform(-half_v, half_v, batch)
+                    y = cy + rng.uniform(-half_u, half_u, batch)
+                    yaw = rng.uniform(0.0, 360.0, batch)
+                    ok = _in_home_view(_box_corners_batch(w, l_, h, x, y, yaw), intr, t_cam_base,
+                                       VIEW_MARGIN_PX)
+                    g = MIN_GAP_MM / 2
+                    grown = _box_corners_batch(w + 2 * g, l_ + 2 * g, 0.0, x, y, yaw)[:, :4, :2]
+                    for o in placed:
+                        ok &= ~_overlaps(grown, o.footprint(grow_mm=g))
+                    if ok.any():
+                        i = int(np.argmax(ok))
+                        placed.append(cls._make(kind, float(x[i]), float(y[i]), float(yaw[i])))
+                        break
                 else:
                     break
             if len(placed) == len(kinds):
