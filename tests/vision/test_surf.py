@@ -173,11 +173,15 @@ def test_scale_invariance(scale):
     h = int(round(480 / scale))
     small = cv2.resize(big, (h, h), interpolation=cv2.INTER_AREA)
     f = h / 480.0  # exact factor of the resize
+    # the big image is cropped by one pixel so that its pyramid blocks do not line up
+    # with the small image's pixels (at x2 they would, making the test trivially exact)
+    big = np.ascontiguousarray(big[1:, 1:])
     surf = Surf(THRESHOLD)
     k_small, _ = surf.detectAndCompute(small)
     k_big, _ = surf.detectAndCompute(big)
-    # map keypoints of the small image into the big one (pixel centres: (x+0.5)/f-0.5)
-    A = np.array([[1 / f, 0, 0.5 / f - 0.5], [0, 1 / f, 0.5 / f - 0.5]])
+    # map keypoints of the small image into the big one (pixel centres: (x+0.5)/f-0.5,
+    # then the crop)
+    A = np.array([[1 / f, 0, 0.5 / f - 1.5], [0, 1 / f, 0.5 / f - 1.5]])
     mapped = [transform_kp(k, A, 1 / f) for k in k_small]
     assert len(k_small) >= 30
     matches = match_by_overlap(k_small, mapped, k_big)
@@ -215,10 +219,13 @@ def test_known_blobs():
         assert k.class_id == (-1 if bright else 1), f"Laplacian sign of blob sigma {sig}"
         ratios.append(k.size / sig)
     ratios = np.array(ratios)
-    # s = 1.2 * size / 9 should be proportional to the blob's sigma (s ~ sigma)
+    # s = 1.2 * size / 9 is proportional to the blob's sigma. For a Gaussian blob the
+    # box-filter determinant (lobes l0 = L/3, width 2*l0 - 1, box sums over box areas)
+    # peaks at s = 0.73 sigma (exact box sums of the blob, evaluated analytically),
+    # not at s = sigma as the Gaussian-derivative determinant would.
     assert ratios.std() / ratios.mean() < 0.12, f"size/sigma not constant: {ratios}"
     s_over_sigma = 1.2 / 9 * ratios.mean()
-    assert 0.8 < s_over_sigma < 1.3, f"s / sigma = {s_over_sigma:.2f}"
+    assert 0.63 < s_over_sigma < 0.83, f"s / sigma = {s_over_sigma:.2f}"
     # nothing else is detected far from the blobs on the flat background
     for k in kps:
         dmin = min(math.hypot(k.pt[0] - cx, k.pt[1] - cy) for cx, cy, _, _ in truth)
