@@ -117,10 +117,15 @@ class SimProcess:
 
     @staticmethod
     def _read_ready(popen: subprocess.Popen, timeout_s: float) -> str:
+        """The first stdout line that is a JSON object (anything printed before is skipped)."""
         fd = popen.stdout.fileno()
         buf = b""
         deadline = time.monotonic() + timeout_s
-        while b"\n" not in buf:
+        while True:
+            while b"\n" in buf:
+                line, buf = buf.split(b"\n", 1)
+                if line.lstrip().startswith(b"{"):
+                    return line.decode("utf-8", "replace")
             left = deadline - time.monotonic()
             if left <= 0:
                 raise SimStartError(f"no ready line within {timeout_s:g} s")
@@ -128,11 +133,13 @@ class SimProcess:
             if ready:
                 chunk = os.read(fd, 4096)
                 if not chunk:
-                    popen.wait(2.0)
+                    try:
+                        popen.wait(2.0)
+                    except subprocess.TimeoutExpired:
+                        pass
                     raise SimStartError(f"the process exited with code {popen.returncode} "
                                         "before it was ready")
                 buf += chunk
-        return buf.split(b"\n", 1)[0].decode("utf-8", "replace")
 
     # --- control port ------------------------------------------------------------------
 

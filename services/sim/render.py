@@ -204,10 +204,12 @@ class Renderer:
         else:
             level = 0
         src = pyr[level]
-        sh, sw = src.shape[:2]
-        sx, sy = w_mm / sw, h_mm / sh
-        # texture pixel (i, j) covers [i, i+1) x [j, j+1): its centre is at (i + 0.5) * sx mm
-        s = np.array([[sx, 0, 0.5 * sx], [0, sy, 0.5 * sy], [0, 0, 1]])
+        # Level-0 texel (i, j) covers [i, i+1) x [j, j+1): its centre is at (i + 0.5) * s0 mm.
+        # cv2.pyrDown centres level-L texel i on level-0 texel 2^L i, hence the mapping
+        # face = (2^L i + 0.5) * s0 (not (i + 0.5) * 2^L s0, which is off by a texel or more).
+        s0x, s0y = w_mm / tw, h_mm / tex.shape[0]
+        k = float(2 ** level)
+        s = np.array([[k * s0x, 0, 0.5 * s0x], [0, k * s0y, 0.5 * s0y], [0, 0, 1]])
         h_img = self._k_canvas @ np.c_[rt[:, 0], rt[:, 1], t_cam_face[:3, 3]] @ s
         shift = np.array([[1, 0, -x0], [0, 1, -y0], [0, 0, 1]], float)
         h_roi = shift @ h_img

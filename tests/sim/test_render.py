@@ -22,7 +22,8 @@ INTR = default_intrinsics()
 def _marker_object(x: float, y: float, height: float = 12.0) -> SceneObject:
     """A white 30 x 30 mm block with a black 6 mm disc printed at the centre of its top."""
     tex = np.full((240, 240, 3), 240, np.uint8)
-    cv2.circle(tex, (120, 120), 24, (20, 20, 20), -1, cv2.LINE_AA)
+    # the texture's centre is at pixel coordinate 119.5 (pixel centres are integers)
+    cv2.circle(tex, (119 * 16 + 8, 119 * 16 + 8), 24 * 16, (20, 20, 20), -1, cv2.LINE_AA, shift=4)
     return SceneObject("marker", "white", 30.0, 30.0, height, x, y, 0.0, 20.0, texture=tex)
 
 
@@ -72,7 +73,8 @@ def test_projected_centre_matches_project_point(pixel, tilt):
     want = project_point(INTR, t_base_cam, (p[0], p[1], 12.0))
     assert np.allclose(want, pixel, atol=1e-3)
     got = _dark_centroid(img)
-    assert np.hypot(got[0] - want[0], got[1] - want[1]) < 1.5, (got, want)
+    # the brief asks for 1.5 px; the renderer measures < 0.06 px, so a half-texel slip shows
+    assert np.hypot(got[0] - want[0], got[1] - want[1]) < 0.3, (got, want)
 
 
 def test_distortion_is_applied():
@@ -84,7 +86,7 @@ def test_distortion_is_applied():
     assert np.hypot(pinhole[0] - 60, pinhole[1] - 50) > 4.0
     img = Renderer(INTR, noise_sigma=0.0).render(World([_marker_object(p[0], p[1])]), t)
     got = _dark_centroid(img)
-    assert np.hypot(got[0] - 60, got[1] - 50) < 1.5
+    assert np.hypot(got[0] - 60, got[1] - 50) < 0.3
 
 
 def test_chessboard_corners_match_the_truth():
@@ -103,7 +105,7 @@ def test_chessboard_corners_match_the_truth():
     d = np.linalg.norm(found[:, None] - truth[None], axis=2)
     assert len(set(d.argmin(1))) == 54
     err = d.min(1)
-    assert err.mean() < 0.3 and err.max() < 0.8, (err.mean(), err.max())
+    assert err.mean() < 0.2 and err.max() < 0.5, (err.mean(), err.max())  # measured 0.10 / 0.21
 
 
 def test_odd_poses_do_not_crash():
