@@ -43,6 +43,7 @@ __all__ = [
     "TABLE_EXTENT_MM",
     "VIEW_MARGIN_PX",
     "default_intrinsics",
+    "camera_pose",
     "home_camera_pose",
     "SceneObject",
     "Chessboard",
@@ -76,9 +77,20 @@ def default_intrinsics() -> CameraIntrinsics:
                             dist=(-0.08, 0.02, 0.0, 0.0, 0.0))
 
 
+def camera_pose(flange: Pose | np.ndarray, mount: np.ndarray = DEFAULT_MOUNT) -> np.ndarray:
+    """(4, 4) true ``T_base_cam`` for a flange pose (a :class:`Pose` or a (4, 4) matrix).
+
+    For rendering and ground truth only: vision code must not know ``mount``.
+    """
+    t = pose_to_matrix(flange) if isinstance(flange, Pose) else np.asarray(flange, dtype=float)
+    if t.shape != (4, 4):
+        raise ValueError(f"flange must be a Pose or a (4, 4) transform, got shape {t.shape}")
+    return t @ np.asarray(mount, dtype=float)
+
+
 def home_camera_pose(mount: np.ndarray = DEFAULT_MOUNT) -> np.ndarray:
     """(4, 4) ``T_base_cam`` with the flange at :data:`HOME_POSE`."""
-    return pose_to_matrix(HOME_POSE) @ np.asarray(mount, dtype=float)
+    return camera_pose(HOME_POSE, mount)
 
 
 # --- catalogue: product artwork is fixed per kind of object, positions vary per scene ----

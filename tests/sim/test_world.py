@@ -152,3 +152,13 @@ def test_mount_and_home_constants():
     assert HOME_POSE.as_tuple() == (450.0, 0.0, 400.0, 180.0, 0.0, 0.0)
     cam = home_camera_pose()
     assert cam[2, 2] < -0.99  # looking down at the table
+
+
+def test_camera_pose_for_a_flange_pose():
+    from services.sim.world import camera_pose
+
+    p = Pose(400.0, 30.0, 350.0, 175.0, 5.0, 20.0)
+    assert np.allclose(camera_pose(p), pose_to_matrix(p) @ DEFAULT_MOUNT)
+    assert np.allclose(camera_pose(pose_to_matrix(p)), camera_pose(p))
+    with pytest.raises(ValueError, match="shape"):
+        camera_pose(np.eye(3))
