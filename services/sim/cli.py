@@ -15,6 +15,7 @@ import argparse
 import ipaddress
 import json
 import logging
+import os
 import signal
 import socket
 import sys
@@ -59,6 +60,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="allow a non-loopback --host (the cell has no authentication)")
     parser.add_argument("--ready-json", action="store_true",
                         help="print one JSON line with the endpoints on stdout when ready")
+    parser.add_argument("--exit-with-parent", action="store_true",
+                        help="shut down when the parent process goes away (used by SimProcess)")
     parser.add_argument("--log-level", default="INFO",
                         choices=["DEBUG", "INFO", "WARNING", "ERROR"], help="stderr log level")
 
@@ -111,8 +114,11 @@ def run(args: argparse.Namespace) -> int:
                   f"  gripper serial    {ep['gripper']} (115200 8N1)\n"
                   f"  control port      tcp {ep['control'][0]}:{ep['control'][1]} (JSON lines)\n"
                   "Ctrl-C to stop.", flush=True)
+        parent = os.getppid()
         while not stop.wait(0.5):
-            pass
+            if args.exit_with_parent and os.getppid() != parent:
+                log.warning("parent process %d is gone: shutting down", parent)
+                break
     finally:
         cell.stop()
         log.info("cell stopped")

@@ -97,7 +97,8 @@ class SimProcess:
         else:
             path = Path(log_path)
             path.parent.mkdir(parents=True, exist_ok=True)
-        cmd = [sys.executable, "-m", "services.sim", "--ready-json", "--seed", str(int(seed)),
+        cmd = [sys.executable, "-m", "services.sim", "--ready-json", "--exit-with-parent",
+               "--seed", str(int(seed)),
                "--fps", repr(float(fps)), *[str(a) for a in extra_args]]
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         with open(path, "ab") as log:
