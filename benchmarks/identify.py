@@ -16,7 +16,9 @@ model set (model crops described once, outside the timing), two warm-up frames, 
 each frame's wall time around ``Identifier.identify`` and the stage times it reports
 (detect = frame keypoints + descriptors, shared by all models; match = k-NN ratio
 matching summed over models; homography = RANSAC + outline checks summed over models
-and rounds; colour = H-S bin image + back projection over the outlines). Prints median
+and rounds; colour = H-S bin image + back projection over the outlines), and the CPU
+time of the identifying thread (``time.thread_time``: on a machine shared with other
+jobs the wall times include waiting for a core, the CPU time does not). Prints median
 and p95 in ms. A script: it prints figures, asserts nothing.
 """
 
@@ -40,7 +42,7 @@ from services.vision.features import DETECTORS, DetectorSettings  # noqa: E402
 from services.vision.identify import Identifier  # noqa: E402
 from services.vision.models import TooFewKeypointsError, teach  # noqa: E402
 
-STAGES = ("detect", "match", "homography", "colour", "total")
+STAGES = ("detect", "match", "homography", "colour", "total", "cpu")
 ORDER = ("yellow_clip", "white_clip", "blue_box", "red_card", "green_tag", "orange_puck",
          "purple_block", "cyan_strip")
 
@@ -97,8 +99,9 @@ def measure(models, detector: DetectorSettings, images) -> dict:
     rows = {s: [] for s in STAGES}
     accepted = []
     for img in images:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         res = idf.identify(img)
+        rows["cpu"].append((time.thread_time() - c0) * 1e3)
         rows["total"].append((time.perf_counter() - t0) * 1e3)
         t = res.timings
         rows["detect"].append(t.detect_ms)

@@ -397,7 +397,8 @@ def _inside_convex(points: np.ndarray, quad: np.ndarray) -> np.ndarray:
 
 
 class _Frame:
-    """Per-frame shared state; the H–S bin image is made on first need."""
+    """Per-frame shared state. The full H–S bin image is made only when asked for (the
+    back-projection overlay); a colour score needs only the bins of its outline's box."""
 
     def __init__(self, frame: np.ndarray, features: Features) -> None:
         self.frame = frame
@@ -414,8 +415,7 @@ class _Frame:
 
     def colour_score(self, lut: np.ndarray, corners: np.ndarray) -> float:
         """Mean back projection over the outline's pixels that lie in the frame."""
-        bins = self.bins()
-        h, w = bins.shape
+        h, w = self.frame.shape[:2]
         x0, y0 = np.floor(corners.min(0)).astype(int)
         x1, y1 = np.ceil(corners.max(0)).astype(int) + 1
         x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
@@ -427,7 +427,9 @@ class _Frame:
         sel = mask.astype(bool)
         if not sel.any():
             return 0.0
-        values = back_project_bins(bins[y0:y1, x0:x1], lut)
+        box = self._bins[y0:y1, x0:x1] if self._bins is not None else \
+            hs_bin_index(self.frame[y0:y1, x0:x1])
+        values = back_project_bins(box, lut)
         return float(values[sel].mean())
 
 
