@@ -40,17 +40,20 @@ __all__ = ["SimCalibration", "look_at", "plan_board_views", "sim_calibration",
            "add_arguments", "run"]
 
 
-def look_at(eye, target, *, roll_deg: float = 0.0) -> np.ndarray:
+def look_at(eye, target, *, roll_deg: float = 0.0, x_hint=(0.0, 1.0, 0.0)) -> np.ndarray:
     """(4, 4) pose at ``eye`` whose z axis points at ``target`` (base frame, mm).
 
-    The x axis is horizontal (perpendicular to base z), then turned ``roll_deg`` about z.
+    The x axis is ``x_hint`` made perpendicular to z, then turned ``roll_deg`` about z;
+    a fixed hint keeps the heading steady across views, so that the differences
+    between views are turns about several axes (what hand-eye calibration needs).
     """
     eye, target = np.asarray(eye, dtype=float), np.asarray(target, dtype=float)
     z = target - eye
     z /= np.linalg.norm(z)
-    x = np.cross(z, (0.0, 0.0, 1.0))
+    hint = np.asarray(x_hint, dtype=float)
+    x = hint - (hint @ z) * z
     if np.linalg.norm(x) < 1e-6:
-        x = np.array([0.0, 1.0, 0.0])
+        raise ValueError(f"x_hint {tuple(hint)} is parallel to the viewing direction")
     x /= np.linalg.norm(x)
     t = np.eye(4)
     t[:3, :3] = np.c_[x, np.cross(z, x), z] @ rot_z(roll_deg)
