@@ -111,6 +111,8 @@ class Console(QtCore.QObject):
         self.window.closing.connect(self.shutdown)
         for p in settings_problems:
             self.log_pane.append("warning", p)
+        from app.vision_wiring import attach_vision; self.vision = attach_vision(self)  # noqa: E702, I001
+        from app.pick_wiring import attach_pick; self.pick = attach_pick(self)  # noqa: E702, I001
 
     # --- start and stop -----------------------------------------------------------------
     def start(self) -> None:
@@ -149,6 +151,8 @@ class Console(QtCore.QObject):
         from services.camera.worker import stop_capture
 
         self._frame_timer.stop()
+        self.pick.shutdown()
+        self.vision.shutdown()
         if self._capture is not None:
             stop_capture(*self._capture)
             self._capture = None

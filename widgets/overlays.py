@@ -186,6 +186,7 @@ class HeatMapOverlay:
         self.item.setLookupTable(pg.colormap.get(colormap).getLookupTable(nPts=256, alpha=False))
         self.item.setOpacity(float(opacity))
         self.item.setZValue(10)
+        self.item.hide()  # until there is a back projection to show
         view_box.addItem(self.item, ignoreBounds=True)
         self.model_name = ""   # "" = the strongest back projection of all models
         self.shown_name: str | None = None

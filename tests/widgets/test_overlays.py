@@ -67,6 +67,7 @@ def test_overlays_are_updated_in_place(qtbot):
         HeatMapOverlay(pane.view_box)
     made = [kp.item, det.accepted_item, det.rejected_item, *det.labels, heat.item]
     n_items = len(pane.view_box.childGroup.childItems())
+    assert not heat.item.isVisible(), "no heat map before there is a back projection"
     assert n_items == len(items_before) + len(made)
     results = _results(3)
     for r in results:
