@@ -1,0 +1,76 @@
+"""The pick sequence on the real simulated cell: a full pick and place, a measurement."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import pytest
+
+from services.geometry import Pose
+from services.pick.sequence import DEFAULT_SETTLE_S, MEASURE_STEPS, PICK_STEPS
+from services.settings import Settings
+from tests.pick.conftest import MODEL
+
+
+def _obj(truth, name=MODEL):
+    return next(o for o in truth["objects"] if o["name"] == name)
+
+
+def test_pick_puts_the_clip_down_at_the_place_position(cell, sim_cell, model):
+    before = _obj(sim_cell.truth())
+    res = cell.run_cycle(model)
+    assert res.success, res.error
+    assert [s.name for s in res.steps] == list(PICK_STEPS)
+    assert all(s.outcome == "done" for s in res.steps)
+
+    truth = sim_cell.truth()
+    after = _obj(truth)
+    px, py, pz = Settings().pick.place_position_mm
+    assert not after["held"]
+    assert math.hypot(after["x"] - px, after["y"] - py) < 5.0
+    assert after["z"] == pytest.approx(pz, abs=0.01)
+    assert truth["gripper"]["state"] == "OPEN"
+    assert Pose(*truth["flange"]).distance_to(Pose(*Settings().robot.home_pose)) < 0.01
+
+    # the measured top centre against the truth (the clip is 12 mm high)
+    b = res.measurement.triangulation.base_mm
+    assert math.dist(b, (before["x"], before["y"], before["z"] + before["height_mm"])) < 3.0
+    # the fingers closed across the short side: contact at the clip's 32 mm width
+    grip = next(s for s in res.steps if s.name == "grip")
+    opening = float(re.search(r"opening ([\d.]+) mm", grip.detail).group(1))
+    assert opening == pytest.approx(before["width_mm"], abs=2.0)  # 64 mm across the long side
+    assert res.held and res.held_force_n >= Settings().gripper.min_held_force_n
+    assert res.force_samples and max(f for _t, f in res.force_samples) == pytest.approx(
+        model.grip_force_n, abs=0.01)
+    # both views were taken after the robot had settled
+    for view in (res.measurement.view1, res.measurement.view2):
+        assert view.frame_age_s > DEFAULT_SETTLE_S
+
+
+def test_measure_gives_both_methods_and_returns_to_view_1(cell, sim_cell, model):
+    before = sim_cell.truth()
+    obj = _obj(before)
+    res = cell.run_cycle(model, kind="measure")
+    assert res.success, res.error
+    assert [s.name for s in res.steps] == list(MEASURE_STEPS)
+    m = res.measurement
+    top = (obj["x"], obj["y"], obj["z"] + obj["height_mm"])
+    assert math.dist(m.triangulation.base_mm, top) < 3.0
+    assert m.binocular is not None
+    assert math.dist(m.binocular.base_mm, top) < 6.0
+    assert m.triangulation.disparity_px > 10
+    assert all(s > 0 for s in m.triangulation.sigma_base_mm)
+    assert "hand_eye.yaml" in m.calibration and "camera.yaml" in m.calibration
+    after = sim_cell.truth()
+    assert Pose(*after["flange"]).distance_to(Pose(*before["flange"])) < 0.01
+    assert after["gripper"]["state"] == before["gripper"]["state"]
+    assert res.plan is None and res.grip_force_n is None
+
+
+def test_a_second_start_while_running_is_refused(cell, model):
+    seq = cell.sequence
+    assert seq.measure(model)
+    assert not seq.pick(model)
+    seq.stop("test over")
+    assert not seq.running
