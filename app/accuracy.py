@@ -364,6 +364,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "true projection plus noise (isolates the geometry)")
     parser.add_argument("--centre-noise", type=float, default=0.2,
                         help="noise of --centres truth, px")
+    parser.add_argument("--calibration-views", type=int, default=20,
+                        help="robot poses of the chessboard calibration run")
     parser.add_argument("--min-colour", type=float, default=120.0,
                         help="the taught clip's minimum colour score, 0-255 (the yellow "
                              "clip scores about 170-200 on itself, the white clip about 60-70)")
@@ -376,6 +378,10 @@ def run(args: argparse.Namespace) -> int:
     if args.positions < 2:
         print(f"gripsight accuracy: --positions must be >= 2, got {args.positions}")
         return 2
+    if args.calibration_views < 5:
+        print(f"gripsight accuracy: --calibration-views must be >= 5, got "
+              f"{args.calibration_views}")
+        return 2
     baseline = args.baseline if args.baseline is not None else \
         load_settings()[0].pick.baseline_mm
     if not (math.isfinite(baseline) and baseline > 0):
@@ -383,7 +389,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     rep = run_experiment(seed=args.seed, baseline_mm=baseline, positions=args.positions,
                          centres=args.centres, centre_noise_px=args.centre_noise,
-                         min_colour_score=args.min_colour)
+                         min_colour_score=args.min_colour,
+                         calibration_views=args.calibration_views)
     print(json.dumps(rep, indent=1) if args.json else format_report(rep))
     met = all(r["met"] for r in rep["runs"] if r["has_target"])
     return 3 if (args.check and not met) else 0

@@ -225,6 +225,13 @@ def test_hand_eye_refuses_degenerate_motion(views, cell):
         t[:3, 3] += (10.0 * k, 0.0, 0.0)
     with pytest.raises(CalibrationError, match="rotation"):
         calibrate_hand_eye(shifted, [pose] * 4)
+    turns = []
+    for k in range(4):                          # turns about the flange z axis only
+        t = flange.copy()
+        t[:3, :3] = flange[:3, :3] @ rot_z(20.0 * k)[:3, :3]
+        turns.append(t)
+    with pytest.raises(CalibrationError, match="one axis"):
+        calibrate_hand_eye(turns, [pose] * 4)
     with pytest.raises(ValueError, match="cols \\+ rows odd"):
         HandEyeSession(BoardSpec(7, 7), TRUTH)
     with pytest.raises(ValueError, match="method"):
