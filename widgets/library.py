@@ -46,6 +46,10 @@ class LibraryWidget(QtWidgets.QGroupBox):
         self.list.setIconSize(QtCore.QSize(_THUMB_PX, _THUMB_PX))
         self.list.setMinimumHeight(3 * (_THUMB_PX + 6))
         self.list.currentItemChanged.connect(self._on_current)
+        self.empty_hint = QtWidgets.QLabel("No models yet: press “Teach new…”, then drag a box "
+                                           "around an object on the camera image.")
+        self.empty_hint.setWordWrap(True)
+        self.empty_hint.setStyleSheet("color:#888;")
 
         self.teach_button = QtWidgets.QPushButton("Teach new…")
         self.teach_button.setToolTip("Drag a box around an object on the camera image")
@@ -92,6 +96,7 @@ class LibraryWidget(QtWidgets.QGroupBox):
 
         lay = QtWidgets.QVBoxLayout(self)
         lay.addWidget(self.list, 1)
+        lay.addWidget(self.empty_hint)
         lay.addLayout(buttons)
         lay.addWidget(self.editor)
         lay.addWidget(self.message)
@@ -120,6 +125,7 @@ class LibraryWidget(QtWidgets.QGroupBox):
         self.list.blockSignals(False)
         row = next((i for i, m in enumerate(self.models) if m.name == keep), 0 if models else -1)
         self.list.setCurrentRow(row)
+        self.empty_hint.setVisible(not self.models)
         self._on_current(self.list.currentItem(), None)
         self.models_changed.emit(self.models)
         return self.models
@@ -162,8 +168,13 @@ class LibraryWidget(QtWidgets.QGroupBox):
         on = m is not None
         for w in (self.editor, self.reteach_button, self.delete_button):
             w.setEnabled(on)
+        spins = (self.min_inliers, self.min_colour, self.ratio, self.grip_force)
+        for spin in spins:  # nothing selected: dashes, not a made-up value
+            spin.setSpecialValueText("–" if m is None else "")
         if m is None:
             self.name_edit.clear()
+            for spin in spins:
+                spin.setValue(spin.minimum())
             return
         self.name_edit.setText(m.name)
         self.min_inliers.setValue(m.thresholds.min_inliers)

@@ -47,6 +47,7 @@ class MainWindow(QtWidgets.QMainWindow):
         top.addWidget(side_scroll)
         top.setStretchFactor(0, 3)
         top.setStretchFactor(1, 1)
+        top.setSizes([1000, 400])  # the side panels at their width, not squeezed to a sliver
         self.bottom_tabs = QtWidgets.QTabWidget()
         self.bottom_tabs.addTab(self.log_pane, "Log")
         main = QtWidgets.QSplitter(QtCore.Qt.Orientation.Vertical)
