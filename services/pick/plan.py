@@ -417,13 +417,15 @@ def describe_refusal(exc: UnsafeTarget, pose, robot_settings) -> str:
     lo, hi = robot_settings.workspace_min_mm, robot_settings.workspace_max_mm
     limits = " ".join(f"{n} [{a:g}, {b:g}]" for n, a, b in zip("xyz", lo, hi, strict=True))
     text = str(exc)
-    if "outside the workspace" in text or "not a finite" in text:
-        try:
-            vals = pose.as_tuple() if isinstance(pose, Pose) else tuple(float(v) for v in pose)
-            where = " ".join(f"{n}={v:.1f}" for n, v in zip("xyz", vals[:3], strict=True))
-        except (TypeError, ValueError):
-            where = repr(pose)[:80]
+    try:
+        vals = pose.as_tuple() if isinstance(pose, Pose) else tuple(float(v) for v in pose)
+        where = " ".join(f"{n}={v:.1f}" for n, v in zip("xyz", vals[:3], strict=True))
+    except (TypeError, ValueError):
+        where = repr(pose)[:80]
+    if "outside the workspace" in text:
         return f"target outside the workspace: {where} mm ({text}); limits {limits} mm"
+    if "not a finite" in text:
+        return f"target refused, not finite: {where} ({text})"
     return f"target refused: {text}"
 
 
