@@ -98,12 +98,16 @@ class _Cell:
 
     world: object
     renderer: object
-    true_mount: np.ndarray
     true_intrinsics: object
 
+    def true_camera(self, t_base_flange: np.ndarray) -> np.ndarray:
+        """Where the simulated camera really is (its physics; ground truth only)."""
+        from services.sim.world import camera_pose as sim_camera_pose
+
+        return sim_camera_pose(t_base_flange)
+
     def shoot(self, t_base_flange: np.ndarray) -> np.ndarray:
-        # The simulator's physics: the camera is where the true mount puts it.
-        return self.renderer.render(self.world, t_base_flange @ self.true_mount)
+        return self.renderer.render(self.world, self.true_camera(t_base_flange))
 
 
 class _Centres:
@@ -122,7 +126,7 @@ class _Centres:
                                    azimuth_deg=0, roll_deg=0)
         t_flange = t_cam @ invert(mount_cal)
         image = cell.shoot(t_flange)
-        t_true = t_flange @ cell.true_mount
+        t_true = cell.true_camera(t_flange)
         corners = clip.box_corners() @ clip.table_matrix()[:3, :3].T + clip.table_matrix()[:3, 3]
         uv, _ = cv2.projectPoints(
             corners @ invert(t_true)[:3, :3].T + invert(t_true)[:3, 3], np.zeros(3),
@@ -146,7 +150,7 @@ class _Centres:
 
     def true_pixel(self, t_base_flange: np.ndarray) -> np.ndarray:
         """Where the truth point projects in the view (simulation only), px."""
-        t = invert(t_base_flange @ self.cell.true_mount)
+        t = invert(self.cell.true_camera(t_base_flange))
         pc = t[:3, :3] @ self.truth_base + t[:3, 3]
         uv, _ = cv2.projectPoints(pc.reshape(1, 1, 3), np.zeros(3), np.zeros(3),
                                   self.cell.true_intrinsics.matrix,
@@ -214,14 +218,14 @@ def run_experiment(*, seed: int = 1, baseline_mm: float = 40.0, positions: int =
     """Run the experiment; returns the JSON-ready report (see the module notes)."""
     from app.calibrate import sim_calibration
     from services.sim.render import Renderer
-    from services.sim.world import DEFAULT_MOUNT, World, default_intrinsics
+    from services.sim.world import World, default_intrinsics
 
     calib = sim_calibration(seed=seed, n_views=calibration_views)
     intr, mount_cal = calib.camera.intrinsics, np.asarray(calib.hand_eye.T_flange_cam)
     world = World.random(seed)
     truth_intr = default_intrinsics()
     cell = _Cell(world, Renderer(truth_intr, rng=np.random.default_rng(seed + 7)),
-                 DEFAULT_MOUNT, truth_intr)
+                 truth_intr)
     rng = np.random.default_rng(seed + 99)
     finder = _Centres(cell, mount_cal, source=centres, noise_px=centre_noise_px,
                       min_colour_score=min_colour_score, rng=rng)
@@ -236,7 +240,7 @@ def run_experiment(*, seed: int = 1, baseline_mm: float = 40.0, positions: int =
         imperfect2 = (flange1 @ mount_cal @ translation(baseline_mm + move_error_mm, 0, 0)
                       @ _rotation(spec["error_axis"], move_error_deg) @ invert(mount_cal))
         c1 = finder.centre(flange1)
-        t_true1 = flange1 @ DEFAULT_MOUNT
+        t_true1 = cell.true_camera(flange1)
         truth_cam = invert(t_true1)[:3, :3] @ p_true_base + invert(t_true1)[:3, 3]
         view2 = {}
         for flange2 in (exact2, imperfect2):

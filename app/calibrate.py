@@ -144,7 +144,7 @@ def sim_calibration(*, seed: int = 1, n_views: int = 20, board: BoardSpec | None
     SimCalibration
     """
     from services.sim.render import Renderer
-    from services.sim.world import DEFAULT_MOUNT, World, default_intrinsics
+    from services.sim.world import DEFAULT_MOUNT, World, camera_pose, default_intrinsics
 
     world = World.random(seed)
     world.show_chessboard(True)
@@ -156,7 +156,7 @@ def sim_calibration(*, seed: int = 1, n_views: int = 20, board: BoardSpec | None
 
     def shoot(flanges):
         # The simulator's physics: the camera sits where its true mount puts it.
-        return [(renderer.render(world, f @ DEFAULT_MOUNT), f) for f in flanges]
+        return [(renderer.render(world, camera_pose(f)), f) for f in flanges]
 
     # Pass 1 aims the flange (the mount is unknown) and gives a rough mount; pass 2
     # aims the camera with it so that the board fills the views; both passes are used.

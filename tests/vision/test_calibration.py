@@ -89,12 +89,8 @@ def test_corners_are_subpixel_and_in_board_order_whatever_the_roll(cell, roll):
     t_cam = _look_at(np.array([cb.x + 40, cb.y - 30, 560.0]), (cb.x, cb.y, 0.0), roll)
     res = detect_corners(renderer.render(world, t_cam), board)
     assert res.found and res.oriented and res.corners.shape == (54, 2)
-    diff = res.corners - _truth_corners(world, t_cam)
-    # The renderer's coarser texture levels shift the print by up to ~0.2 mm (~0.4 px
-    # here) as a whole; what calibration needs is that corners agree with each other.
-    assert np.linalg.norm(diff, axis=1).max() < 0.6
-    spread = np.linalg.norm(diff - diff.mean(0), axis=1)
-    assert spread.max() < 0.15, f"corner scatter up to {spread.max():.3f} px"
+    err = np.linalg.norm(res.corners - _truth_corners(world, t_cam), axis=1)
+    assert err.max() < 0.2, f"corner error up to {err.max():.3f} px"
 
 
 def test_no_board_and_bad_images(cell):
