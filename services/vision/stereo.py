@@ -94,8 +94,9 @@ class StereoPosition:
         each of the four centre coordinates propagated to first order through the
         whole computation (undistortion included) by its Jacobian.
     disparity_px : float
-        Binocular: ``x_i1 - x_i2`` (ideal pixel coordinates). Triangulation: the parallax
-        along the baseline after removing camera 2's rotation, positive in front.
+        Binocular: ``x_i1 - x_i2`` (ideal pixel coordinates). Triangulation: the shift
+        along the baseline after removing camera 2's rotation, positive in front (nan
+        when view 2's ray points backwards in camera 1's orientation).
     ray_gap_mm : float
         Shortest distance between the two viewing rays (0 for the binocular model,
         whose rays meet by construction). Large gaps mean inconsistent input, e.g. the
@@ -475,7 +476,8 @@ def triangulate(centre1_px, centre2_px, *, intrinsics: CameraIntrinsics, T_base_
     pixel_sigma : float
         Centre error propagated into the sigmas, px.
     min_disparity_px : float
-        Rays whose parallax (in camera 1's pixels) is below this are rejected.
+        Rays whose parallax (the angle between them times f, px) is below this are
+        rejected.
 
     Returns
     -------
@@ -497,18 +499,22 @@ def triangulate(centre1_px, centre2_px, *, intrinsics: CameraIntrinsics, T_base_
                                  f"the camera moved {length:.3g} mm between the views")
     fx, fy = intrinsics.fx, intrinsics.fy
     n = undistort_centres(np.stack([c1, c2]), intrinsics)
-    # Parallax: view 2's ray turned into camera 1's orientation, against view 1's ray.
+    # Parallax: the angle between the two rays, in camera 1's pixels (f * angle).
+    r1 = np.array([n[0, 0], n[0, 1], 1.0])
     r2 = t_c1_c2[:3, :3] @ np.array([n[1, 0], n[1, 1], 1.0])
-    if r2[2] <= 0:
-        raise DegenerateGeometry(DegenerateReason.BEHIND_CAMERA,
-                                 "view 2's ray points behind camera 1")
-    shift = (n[0] - r2[:2] / r2[2]) * (fx, fy)
-    b_img = b[:2] / (np.linalg.norm(b[:2]) or 1.0)
-    disparity = float(shift @ b_img)
-    if float(np.linalg.norm(shift)) < min_disparity_px:
+    angle = math.atan2(float(np.linalg.norm(np.cross(r1, r2))), float(r1 @ r2))
+    parallax_px = math.sqrt(fx * fy) * angle
+    if parallax_px < min_disparity_px:
         raise DegenerateGeometry(
             DegenerateReason.ZERO_DISPARITY,
-            f"parallax {np.linalg.norm(shift):.4g} px is below {min_disparity_px} px")
+            f"parallax {parallax_px:.4g} px is below {min_disparity_px} px")
+    # Disparity as the paper has it: view 2's centre turned into camera 1's
+    # orientation, its shift from view 1's centre along the baseline's image direction.
+    disparity = float("nan")
+    if r2[2] > 0:
+        shift = (n[0] - r2[:2] / r2[2]) * (fx, fy)
+        b_img = b[:2] / (np.linalg.norm(b[:2]) or 1.0)
+        disparity = float(shift @ b_img)
     mid, s, t, gap = _midpoint(n[0], n[1], t1, t2)
     p_cam = invert(t1)[:3, :3] @ mid + invert(t1)[:3, 3]
     p_cam2 = invert(t2)[:3, :3] @ mid + invert(t2)[:3, 3]
