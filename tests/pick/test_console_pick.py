@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import shutil
 import time
 
 import pytest
@@ -96,3 +97,46 @@ def test_the_jog_panels_emergency_stop_aborts_a_running_pick(qtbot, console, sim
     qtbot.waitUntil(lambda: not sim_cell.truth()["moving"], timeout=1000)
     assert not console.pick.sequence.running
     assert "stopped" in console.pick.panel.status_label.text()
+
+
+def test_without_calibration_files_the_sim_camera_is_calibrated_before_the_first_measure(
+        qtbot, sim_cell, pick_data, pick_assets, monkeypatch):
+    """The console runs the calibration in the background, then the queued measurement.
+
+    The calibration itself is the real one in the session fixture (``pick_assets``);
+    here a stand-in writes its files, to test the wiring without paying for it twice.
+    """
+    import app.pick_calibration as pc
+
+    calls = []
+
+    def stand_in(settings, *, seed):
+        calls.append(seed)
+        for name in ("camera.yaml", "hand_eye.yaml"):
+            shutil.copy(pick_assets / name, pick_data / name)
+        return "stand-in calibration saved"
+    monkeypatch.setattr(pc, "_calibrate_sim_and_save", stand_in)
+    for name in ("camera.yaml", "hand_eye.yaml"):
+        (pick_data / name).unlink()
+    settings = fast_settings()
+    c = Console(settings, resolve_endpoints(settings, sim_cell), sim=sim_cell)
+    qtbot.addWidget(c.window)
+    c.window.show()
+    c.start()
+    try:
+        qtbot.waitUntil(lambda: c.robot.state == "connected" and MODEL in c.pick.panel.pick_buttons,
+                        timeout=10000)
+        assert c.pick.calibration is None
+        qtbot.mouseClick(c.pick.panel.measure_buttons[MODEL], LEFT)
+        assert "calibrating" in c.pick.panel.status_label.text()
+        assert not c.pick.panel.pick_buttons[MODEL].isEnabled()
+        qtbot.waitUntil(lambda: c.pick.last_result is not None, timeout=20000)
+        res = c.pick.last_result
+        assert res.success and res.kind == "measure", res.error
+        assert len(calls) == 1
+        infos = c.log_pane.messages("info")
+        assert any("stand-in calibration saved" in m for m in infos)
+        assert any("calibration used" in m and "hand_eye.yaml" in m for m in infos)
+        assert c.pick.readout.rows()[0][0] == MODEL
+    finally:
+        c.shutdown()

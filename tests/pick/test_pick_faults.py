@@ -130,7 +130,7 @@ def test_a_grasp_below_a_raised_workspace_floor_is_refused_after_the_views(qapp,
 @pytest.mark.parametrize("on_stop", ["hold", "open"])
 def test_stop_during_the_lift_stops_the_robot_and_the_gripper_follows_on_stop(
         qapp, sim_cell, calibration, model, on_stop):
-    cell = make_cell(fast_settings(**{"pick.on_stop": on_stop, "robot.speed_mm_s": 150.0}),
+    cell = make_cell(fast_settings(**{"pick.on_stop": on_stop, "robot.speed_mm_s": 300.0}),
                      sim_cell, calibration, model)
     try:
         box = _start(cell, model)
