@@ -438,6 +438,10 @@ class PickSequence(QtCore.QObject):
         home = Pose(*s.robot.home_pose)
         # The place and home targets are known now: refuse them before the robot moves.
         if self._kind == "pick":
+            if self.gripper.state != "connected":
+                self._fail(f"gripper link not connected ({self.gripper.state}); the robot "
+                           "was not moved", stop_robot=False)
+                return
             x, y, z = self._place
             probe = Pose(x, y, z + s.pick.approach_mm + s.gripper.tcp_mm, home.rx, home.ry,
                          home.rz)

@@ -149,3 +149,10 @@ def test_stop_during_the_lift_stops_the_robot_and_the_gripper_follows_on_stop(
             assert not obj["held"] and t["gripper"]["state"] in ("OPENING", "OPEN")
     finally:
         cell.close()
+
+
+def test_a_pick_without_the_gripper_fails_before_the_robot_moves(cell, sim_cell, model):
+    cell.gripper.close()
+    res = cell.run_cycle(model)
+    assert res.failed_step == "identify 1" and "gripper link not connected" in res.error
+    assert _movels(cell.robot.sent_lines) == []
