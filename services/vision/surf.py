@@ -6,16 +6,21 @@ Reference: H. Bay, A. Ess, T. Tuytelaars, L. Van Gool, "Speeded-Up Robust Featur
 H. Bay, T. Tuytelaars, L. Van Gool, "SURF: Speeded Up Robust Features", ECCV 2006.
 Section numbers below refer to the CVIU paper.
 
-Only numpy and OpenCV primitives are used (``cv2.boxFilter``, ``cv2.integral``,
-``cv2.dilate``, ``cv2.remap``, ``cv2.resize`` ...); every step is a whole-image or
-all-keypoints-at-once vectorised pass, never a per-keypoint Python loop.
+Only numpy and OpenCV primitives are used (``cv2.sepFilter2D`` for the separable box
+filters, ``cv2.dilate``, ``cv2.remap``, ``cv2.resize``, ``cv2.phase`` ...); every step
+is a whole-image or all-keypoints-at-once vectorised pass, never a per-keypoint Python
+loop. Scratch arrays are kept per ``Surf`` instance and thread and reused between calls:
+fresh multi-megabyte arrays cost page faults that, measured, nearly double the run time.
 
 Conventions (chosen to match OpenCV's SURF so its users need not re-tune):
 
-* Responses are computed on 0-255 intensities; each box-filter response is divided by
-  the filter's area ``L*L`` (§3.3, "normalise the filter responses with respect to
-  their size") and the detector response is ``det = Dxx*Dyy - (0.9*Dxy)**2`` (§3.2,
-  eq. (4)). ``hessian_threshold`` is compared with that ``det``.
+* Responses are computed on 0-255 intensities; each box sum is divided by that box's
+  own area (as OpenCV does; the paper, §3.3, normalises "with respect to the mask
+  size") and the detector response is ``det = Dxx*Dyy - (0.9*Dxy)**2`` (§3.2, eq. (4)).
+  ``hessian_threshold`` is compared with that ``det``, so a threshold means what it
+  means to OpenCV's SURF (at 400 a 640x480 photo gives some 1000-2500 keypoints).
+  Note: per-box normalisation weights Dxy by ``(2*l0 - 1) / l0`` relative to the paper's
+  single mask-size factor; we follow OpenCV for threshold compatibility.
 * Scale space as OpenCV's parameters mean it: octave ``o`` (0-based) evaluates
   ``n_octave_layers + 2`` filters of side ``L = (9 + 6*k) * 2**o``, ``k = 0 ...
   n_octave_layers + 1``, sampled every ``2**o`` pixels; maxima are sought in the inner
@@ -39,6 +44,8 @@ Conventions (chosen to match OpenCV's SURF so its users need not re-tune):
 from __future__ import annotations
 
 import math
+import threading
+import time
 from dataclasses import dataclass
 
 import cv2
@@ -57,13 +64,15 @@ _ORI_WINDOW = _ORI_BINS // 6
 # _MAP_LO times finer than the wavelet, and the wavelet side is rounded to whole level
 # pixels (relative error <= 1 / (2*_MAP_LO)).
 _MAP_LO = 3.0
+# Interpolation of the response maps at the (rotated, sub-pixel) sample points.
+_INTERP = cv2.INTER_LINEAR
 
 
 # ----------------------------------------------------------------------------------
 # input checking
 # ----------------------------------------------------------------------------------
 
-def _describe(a: object) -> str:
+def _what(a: object) -> str:
     if isinstance(a, np.ndarray):
         return f"dtype {a.dtype}, shape {a.shape}"
     return f"type {type(a).__name__}"
@@ -75,16 +84,16 @@ def _as_gray(image: object) -> np.ndarray:
     Accepts uint8 (H, W), (H, W, 1), BGR (H, W, 3) and BGRA (H, W, 4).
     """
     if not isinstance(image, np.ndarray):
-        raise ValueError(f"image must be a numpy.ndarray of uint8, got {_describe(image)}")
+        raise ValueError(f"image must be a numpy.ndarray of uint8, got {_what(image)}")
     if image.dtype != np.uint8:
-        raise ValueError(f"image must have dtype uint8, got {_describe(image)}")
+        raise ValueError(f"image must have dtype uint8, got {_what(image)}")
     if image.ndim == 3 and image.shape[2] in (1, 3, 4):
         pass
     elif image.ndim != 2:
         raise ValueError(
-            f"image must be (H, W) grey, (H, W, 3) BGR or (H, W, 4) BGRA, got {_describe(image)}")
+            f"image must be (H, W) grey, (H, W, 3) BGR or (H, W, 4) BGRA, got {_what(image)}")
     if image.shape[0] == 0 or image.shape[1] == 0:
-        raise ValueError(f"image is empty: {_describe(image)}")
+        raise ValueError(f"image is empty: {_what(image)}")
     if image.ndim == 3:
         if image.shape[2] == 3:
             return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
@@ -98,11 +107,39 @@ def _check_mask(mask: object, shape: tuple[int, int]) -> np.ndarray | None:
     if mask is None:
         return None
     if not isinstance(mask, np.ndarray):
-        raise ValueError(f"mask must be a numpy.ndarray of uint8 or None, got {_describe(mask)}")
+        raise ValueError(f"mask must be a numpy.ndarray of uint8 or None, got {_what(mask)}")
     if mask.dtype != np.uint8 or mask.ndim != 2 or mask.shape != tuple(shape):
         raise ValueError(
-            f"mask must be uint8 of the image's shape {tuple(shape)}, got {_describe(mask)}")
+            f"mask must be uint8 of the image's shape {tuple(shape)}, got {_what(mask)}")
     return mask
+
+
+# ----------------------------------------------------------------------------------
+# scratch memory
+# ----------------------------------------------------------------------------------
+
+class _Workspace:
+    """Named scratch arrays, reused from call to call (re-allocated when a shape or
+    dtype changes). Not shared between threads (``Surf`` keeps one per thread)."""
+
+    def __init__(self):
+        self.arrays: dict[object, np.ndarray] = {}
+
+    def get(self, name, shape, dtype=np.float32) -> np.ndarray:
+        a = self.arrays.get(name)
+        shape = tuple(int(v) for v in shape)
+        if a is None or a.shape != shape or a.dtype != dtype:
+            a = np.empty(shape, dtype)
+            self.arrays[name] = a
+        return a
+
+    def rows(self, name, n, shape_tail, dtype=np.float32) -> np.ndarray:
+        """A C-contiguous (n, *shape_tail) view of a buffer that only grows."""
+        a = self.arrays.get(name)
+        if a is None or a.shape[0] < n or a.shape[1:] != tuple(shape_tail) or a.dtype != dtype:
+            a = np.empty((max(n, 1),) + tuple(shape_tail), dtype)
+            self.arrays[name] = a
+        return a[:n]
 
 
 # ----------------------------------------------------------------------------------
@@ -119,8 +156,9 @@ class _Pyramid:
     integral image (§3.1) at the octave's sampling step.
     """
 
-    def __init__(self, gray: np.ndarray):
+    def __init__(self, gray: np.ndarray, ws: _Workspace):
         self.levels: list[np.ndarray] = [gray]
+        self.ws = ws
 
     def level(self, o: int) -> np.ndarray | None:
         while len(self.levels) <= o:
@@ -131,14 +169,14 @@ class _Pyramid:
             src = prev[: 2 * h, : 2 * w]
             if src.dtype != np.float32:
                 src = src.astype(np.float32)
-            self.levels.append(cv2.resize(src, (w, h), interpolation=cv2.INTER_AREA))
+            dst = self.ws.get(("level", len(self.levels)), (h, w))
+            cv2.resize(src, (w, h), dst=dst, interpolation=cv2.INTER_AREA)
+            self.levels.append(dst)
         return self.levels[o]
 
     def max_level(self) -> int:
-        o = len(self.levels) - 1
-        while self.level(o + 1) is not None:
-            o += 1
-        return o
+        h, w = self.levels[0].shape
+        return max(0, int(math.floor(math.log2(min(h, w)))))
 
 
 # ----------------------------------------------------------------------------------
@@ -155,7 +193,8 @@ def _lobes(l0: int, gap: bool) -> np.ndarray:
     return np.r_[np.ones(l0), -2.0 * np.ones(l0), np.ones(l0)].astype(np.float32)
 
 
-def _hessian_layer(img: np.ndarray, L: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _hessian_layer(img: np.ndarray, L: int, dxx: np.ndarray, dyy: np.ndarray,
+                   dxy: np.ndarray, ws: _Workspace, padded=None) -> None:
     """Box-filter second derivatives Dxx, Dyy, Dxy for filter side ``L`` (§3.2, fig. 1).
 
     Parameters
@@ -165,31 +204,59 @@ def _hessian_layer(img: np.ndarray, L: int) -> tuple[np.ndarray, np.ndarray, np.
         Filter side in level pixels, ``9 + 6k``: lobes ``l0 = L/3`` long and
         ``2*l0 - 1`` wide for Dxx / Dyy (weights +1 -2 +1), four ``l0 x l0`` lobes
         around a one-pixel gap for Dxy (weights +1 / -1).
-
-    Returns
-    -------
-    dxx, dyy, dxy : ndarray float32 (h, w)
+    dxx, dyy, dxy : ndarray float32 (h, w), filled in.
         Each box sum divided by the box's own area (as OpenCV does, which fixes what
-        ``hessian_threshold`` means). The box filters are separable; they are evaluated
-        with ``cv2.sepFilter2D`` (the cross-lobe box and the three lobes are 1-D
-        kernels), which on this hardware is faster than the four-lookup integral-image
-        form of §3.1 for these sizes and gives the same sums.
+        ``hessian_threshold`` means). Borders replicate.
+    ws : scratch buffers.
+    padded : (image padded by P on every side with replicated pixels, P) or None.
+
+    The filters are separable. Small ones (L < 27) are one ``cv2.sepFilter2D`` each (a
+    1-D lobe kernel and a 1-D box); larger ones are a single running box sum
+    (``cv2.boxFilter``, O(1) per pixel like the integral image of §3.1) of one lobe,
+    combined at the lobe offsets with shifted views. Both give the paper's box sums;
+    the split is by measured speed.
     """
     l0 = L // 3
     wd = 2 * l0 - 1
-    a_xx = 1.0 / (l0 * wd)
-    box = np.full(wd, a_xx, np.float32)
-    lob = _lobes(l0, False)
-    dxx = cv2.sepFilter2D(img, cv2.CV_32F, lob, box, borderType=_BT)
-    dyy = cv2.sepFilter2D(img, cv2.CV_32F, box, lob, borderType=_BT)
-    gxy = _lobes(l0, True) * np.float32(1.0 / l0)
-    dxy = cv2.sepFilter2D(img, cv2.CV_32F, gxy, gxy, borderType=_BT)
-    return dxx, dyy, dxy
+    a = 1.0 / (l0 * wd)
+    if L < 27 or padded is None:
+        box = np.full(wd, a, np.float32)
+        lob = _lobes(l0, False)
+        cv2.sepFilter2D(img, cv2.CV_32F, lob, box, dst=dxx, borderType=_BT)
+        cv2.sepFilter2D(img, cv2.CV_32F, box, lob, dst=dyy, borderType=_BT)
+        gxy = _lobes(l0, True) * np.float32(1.0 / l0)
+        cv2.sepFilter2D(img, cv2.CV_32F, gxy, gxy, dst=dxy, borderType=_BT)
+        return
+    imp, P = padded
+    h, w = img.shape
+    b = ws.get(("box", imp.shape), imp.shape)
+    # Dxx: lobes of l0 x (2 l0 - 1) centred at x - l0, x, x + l0
+    cv2.boxFilter(imp, cv2.CV_32F, (l0, wd), dst=b, normalize=False, borderType=_BT)
+    r = b[P:P + h]
+    cv2.addWeighted(r[:, P - l0:P - l0 + w], a, r[:, P + l0:P + l0 + w], a, 0.0, dst=dxx)
+    cv2.scaleAdd(r[:, P:P + w], -2.0 * a, dxx, dst=dxx)
+    # Dyy: the transpose
+    cv2.boxFilter(imp, cv2.CV_32F, (wd, l0), dst=b, normalize=False, borderType=_BT)
+    r = b[:, P:P + w]
+    cv2.addWeighted(r[P - l0:P - l0 + h], a, r[P + l0:P + l0 + h], a, 0.0, dst=dyy)
+    cv2.scaleAdd(r[P:P + h], -2.0 * a, dyy, dst=dyy)
+    # Dxy: l0 x l0 lobes centred at (+-d, +-d), d = (l0 + 1) / 2 (one-pixel gap)
+    cv2.boxFilter(imp, cv2.CV_32F, (l0, l0), dst=b, normalize=False, borderType=_BT)
+    d = (l0 + 1) // 2
+    lo, hi = slice(P - d, P - d + h), slice(P + d, P + d + h)
+    lo_x, hi_x = slice(P - d, P - d + w), slice(P + d, P + d + w)
+    cv2.add(b[lo, lo_x], b[hi, hi_x], dst=dxy)
+    cv2.subtract(dxy, b[lo, hi_x], dst=dxy)
+    cv2.addWeighted(dxy, 1.0 / (l0 * l0), b[hi, lo_x], -1.0 / (l0 * l0), 0.0, dst=dxy)
 
 
-def _det(dxx: np.ndarray, dyy: np.ndarray, dxy: np.ndarray) -> np.ndarray:
-    """``det = Dxx*Dyy - (0.9*Dxy)**2`` (§3.2, eq. (4)); float32."""
-    return cv2.scaleAdd(cv2.multiply(dxy, dxy), -0.81, cv2.multiply(dxx, dyy))
+def _det(dxx: np.ndarray, dyy: np.ndarray, dxy: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``det = Dxx*Dyy - (0.9*Dxy)**2`` (§3.2, eq. (4)) into ``out``; float32. Clobbers
+    ``dxy``."""
+    cv2.multiply(dxy, dxy, dst=dxy)
+    cv2.multiply(dxx, dyy, dst=out)
+    cv2.scaleAdd(dxy, -0.81, out, dst=out)
+    return out
 
 
 @dataclass
@@ -242,7 +309,8 @@ class _Points:
 _KERN3 = np.ones((3, 3), np.uint8)
 
 
-def _detect_octave(img: np.ndarray, o: int, n_octave_layers: int, threshold: float) -> _Points:
+def _detect_octave(img: np.ndarray, o: int, n_octave_layers: int, threshold: float,
+                   ws: _Workspace) -> _Points:
     """Find, in one octave, the scale-space maxima of det (§3.4).
 
     3x3x3 non-maximum suppression (``cv2.dilate`` of the element-wise maximum of three
@@ -258,11 +326,18 @@ def _detect_octave(img: np.ndarray, o: int, n_octave_layers: int, threshold: flo
     if min(h, w) <= 2 * ((9 + 6 * 2) // 2 + 1):
         return _Points.concat([])
     dets, traces = [], []
+    dxy = ws.get(("dxy", o), (h, w))
+    padded = None
+    if nl > 3:
+        P = 2 * nl + 1  # the largest lobe length l0
+        padded = (cv2.copyMakeBorder(img, P, P, P, P, _BT), P)
     for k in range(nl):
         if k > 1 and min(h, w) <= 2 * ((9 + 6 * k) // 2 + 1):
             break  # no candidate layer can use this one
-        dxx, dyy, dxy = _hessian_layer(img, 9 + 6 * k)
-        dets.append(_det(dxx, dyy, dxy))
+        dxx = ws.get(("dxx", o, k), (h, w))
+        dyy = ws.get(("dyy", o, k), (h, w))
+        _hessian_layer(img, 9 + 6 * k, dxx, dyy, dxy, ws, padded)
+        dets.append(_det(dxx, dyy, dxy, ws.get(("det", o, k), (h, w))))
         traces.append((dxx, dyy))
     thr = float(np.nextafter(np.float32(threshold), np.float32(np.inf)))
     parts = []
@@ -271,10 +346,17 @@ def _detect_octave(img: np.ndarray, o: int, n_octave_layers: int, threshold: flo
         if h <= 2 * margin or w <= 2 * margin:
             continue
         r = (slice(margin - 1, h - margin + 1), slice(margin - 1, w - margin + 1))
-        m3 = cv2.max(cv2.max(dets[k - 1][r], dets[k][r]), dets[k + 1][r])
-        m3 = cv2.dilate(m3, _KERN3)
-        ok = cv2.compare(dets[k][r], cv2.max(m3, thr), cv2.CMP_GE)[1:-1, 1:-1]
-        nz = cv2.findNonZero(np.ascontiguousarray(ok))
+        shp = (h - 2 * margin + 2, w - 2 * margin + 2)
+        m3 = ws.get(("m3", o, k), shp)
+        cv2.max(dets[k - 1][r], dets[k][r], dst=m3)
+        cv2.max(m3, dets[k + 1][r], dst=m3)
+        dil = ws.get(("dil", o, k), shp)
+        cv2.dilate(m3, _KERN3, dst=dil)
+        cv2.max(dil, thr, dst=dil)
+        inner = (slice(margin, h - margin), slice(margin, w - margin))
+        ok = ws.get(("ok", o, k), (shp[0] - 2, shp[1] - 2), np.uint8)
+        cv2.compare(dets[k][inner], dil[1:-1, 1:-1], cv2.CMP_GE, dst=ok)
+        nz = cv2.findNonZero(ok)
         if nz is None:
             continue
         nz = nz.reshape(-1, 2)
@@ -337,12 +419,13 @@ def _detect_octave(img: np.ndarray, o: int, n_octave_layers: int, threshold: flo
 class _HaarMaps:
     """Whole-level Haar wavelet responses dx, dy (§4: "Haar wavelet responses in x and
     y direction"; box sums, §3.1, here as separable ``cv2.sepFilter2D`` passes) for a
-    wavelet of side ``h`` level pixels, cached per (level, h) and sampled at sub-pixel
-    positions with bilinear ``cv2.remap``. dx = right half - left half, dy = lower
-    half - upper half."""
+    wavelet of side ``h`` level pixels, computed once per call and (level, h) and
+    sampled at sub-pixel positions with bilinear ``cv2.remap``. dx = right half - left
+    half, dy = lower half - upper half."""
 
-    def __init__(self, pyr: _Pyramid):
+    def __init__(self, pyr: _Pyramid, ws: _Workspace):
         self.pyr = pyr
+        self.ws = ws
         self.cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, float]] = {}
 
     def get(self, o: int, hsz: int) -> tuple[np.ndarray, np.ndarray, float]:
@@ -364,8 +447,10 @@ class _HaarMaps:
             origin = 0.0
         kb = np.ones(hsz, np.float32)
         anchor = (m, m)
-        dx = cv2.sepFilter2D(img, cv2.CV_32F, k1, kb, anchor=anchor, borderType=_BT)
-        dy = cv2.sepFilter2D(img, cv2.CV_32F, kb, k1, anchor=anchor, borderType=_BT)
+        dx = self.ws.get(("haar-x", o, hsz), img.shape)
+        dy = self.ws.get(("haar-y", o, hsz), img.shape)
+        cv2.sepFilter2D(img, cv2.CV_32F, k1, kb, dst=dx, anchor=anchor, borderType=_BT)
+        cv2.sepFilter2D(img, cv2.CV_32F, kb, k1, dst=dy, anchor=anchor, borderType=_BT)
         out = (dx, dy, origin)
         self.cache[key] = out
         return out
@@ -381,18 +466,26 @@ def _buckets(r: np.ndarray, max_level: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _grouped(keys: np.ndarray):
-    """Yield (key, index) per distinct key; index is a slice when the group is contiguous."""
-    if keys.size == 0:
+    """Yield (key, index) per distinct key; index is a slice when the group is one
+    contiguous run (always so for sorted keys), else an index array."""
+    n = keys.size
+    if n == 0:
         return
-    uniq, first, counts = np.unique(keys, return_index=True, return_counts=True)
-    for u, f, c in zip(uniq.tolist(), first.tolist(), counts.tolist(), strict=True):
-        if np.all(keys[f:f + c] == u):
-            yield u, slice(f, f + c)
-        else:
-            yield u, np.flatnonzero(keys == u)
+    if keys[0] == keys[-1] and (n < 3 or np.all(keys == keys[0])):
+        yield int(keys[0]), slice(0, n)
+        return
+    d = np.diff(keys)
+    if np.all(d >= 0):
+        cuts = [0, *(np.flatnonzero(d) + 1).tolist(), n]
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            yield int(keys[a]), slice(a, b)
+        return
+    for u in np.unique(keys).tolist():
+        yield u, np.flatnonzero(keys == u)
 
 
-def _sample(maps: _HaarMaps, o_arr, h_arr, kx, ky, s, offx, offy, rot=None, out=None):
+def _sample(maps: _HaarMaps, o_arr, h_arr, kx, ky, s, offx, offy, rot=None, out=None,
+            tag=""):
     """Sample the Haar responses dx, dy for N keypoints at M offsets each.
 
     Parameters
@@ -408,6 +501,7 @@ def _sample(maps: _HaarMaps, o_arr, h_arr, kx, ky, s, offx, offy, rot=None, out=
         Rotation of the sample grid (§4.2: the square region is oriented along the
         dominant orientation).
     out : (dx, dy) float32 (N, M) arrays to fill, or None.
+    tag : str, names the scratch buffers.
 
     Returns
     -------
@@ -417,8 +511,9 @@ def _sample(maps: _HaarMaps, o_arr, h_arr, kx, ky, s, offx, offy, rot=None, out=
     One bilinear ``cv2.remap`` per (level, wavelet side) bucket and component.
     """
     n, mm = kx.shape[0], offx.shape[0]
+    ws = maps.ws
     if out is None:
-        out = (np.empty((n, mm), np.float32), np.empty((n, mm), np.float32))
+        out = (ws.rows(tag + "dx", n, (mm,)), ws.rows(tag + "dy", n, (mm,)))
     dxo, dyo = out
     key = o_arr * 4096 + h_arr
     q = np.stack([np.ones(mm, np.float32), offx, offy]).astype(np.float32)  # (3, M)
@@ -439,20 +534,20 @@ def _sample(maps: _HaarMaps, o_arr, h_arr, kx, ky, s, offx, offy, rot=None, out=
             c, sn = rot[0][idx] * sg, rot[1][idx] * sg
             px[:, 1], px[:, 2] = c, -sn
             py[:, 1], py[:, 2] = sn, c
-        mx = px @ q
-        my = py @ q
+        mx = np.matmul(px, q, out=ws.rows(tag + "mx", nb, (mm,)))
+        my = np.matmul(py, q, out=ws.rows(tag + "my", nb, (mm,)))
         for a in range(0, nb, 30000):  # remap's map size limit is SHRT_MAX
             sl = slice(a, min(nb, a + 30000))
             if isinstance(idx, slice):
                 rows = slice(idx.start + sl.start, idx.start + sl.stop)
-                cv2.remap(dxm, mx[sl], my[sl], cv2.INTER_LINEAR, dst=dxo[rows],
+                cv2.remap(dxm, mx[sl], my[sl], _INTERP, dst=dxo[rows],
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-                cv2.remap(dym, mx[sl], my[sl], cv2.INTER_LINEAR, dst=dyo[rows],
+                cv2.remap(dym, mx[sl], my[sl], _INTERP, dst=dyo[rows],
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
             else:
-                dxo[idx[sl]] = cv2.remap(dxm, mx[sl], my[sl], cv2.INTER_LINEAR,
+                dxo[idx[sl]] = cv2.remap(dxm, mx[sl], my[sl], _INTERP,
                                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-                dyo[idx[sl]] = cv2.remap(dym, mx[sl], my[sl], cv2.INTER_LINEAR,
+                dyo[idx[sl]] = cv2.remap(dym, mx[sl], my[sl], _INTERP,
                                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     return dxo, dyo
 
@@ -474,26 +569,28 @@ _DESC_W = np.zeros((400, 16), np.float32)
 _DESC_W[np.arange(400), _SUB] = _DESC_G
 
 
-def _orientation(maps: _HaarMaps, max_level: int, pts: _Points) -> np.ndarray:
+def _orientation(maps: _HaarMaps, o: np.ndarray, hsz: np.ndarray, x: np.ndarray,
+                 y: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Dominant orientation (§4.1), degrees in [0, 360), image axes (y down).
 
-    Haar responses of side 4s at the 113 sample points (spacing s) within radius 6s,
-    weighted by a Gaussian (sigma = 2s) centred on the keypoint; the response vectors are
-    summed inside a sliding angular window of pi/3, moved in steps of 360/_ORI_BINS
-    degrees (a weighted angle histogram and a circular running sum, for all keypoints
-    at once); the longest sum gives the orientation.
+    Haar responses of side 4s (``o, hsz`` from ``_buckets(4s)``) at the 113 sample points
+    (spacing s) within radius 6s, weighted by a Gaussian (sigma = 2s) centred on the
+    keypoint; the response vectors are summed inside a sliding angular window of pi/3,
+    moved in steps of 360/_ORI_BINS degrees (a weighted angle histogram and a circular
+    running sum, for all keypoints at once); the longest sum gives the orientation.
+    Inputs are arrays (N,); returns float64 (N,).
     """
-    n = len(pts)
+    n = x.shape[0]
     if n == 0:
         return np.zeros(0)
-    s = pts.size * (1.2 / 9.0)
-    o, hsz = _buckets(4.0 * s, max_level)
-    dx, dy = _sample(maps, o, hsz, pts.x, pts.y, s, _ORI_X, _ORI_Y)
+    ws = maps.ws
+    dx, dy = _sample(maps, o, hsz, x, y, s, _ORI_X, _ORI_Y, tag="ori-")
     dx *= _ORI_W
     dy *= _ORI_W
-    ang = cv2.phase(dx, dy, angleInDegrees=True)  # [0, 360]
-    b = \
-        (ang * np.float32(_ORI_BINS / 360.0)).astype(np.int32)
+    ang = cv2.phase(dx, dy, angleInDegrees=True, angle=ws.rows("ori-ang", n, dx.shape[1:]))
+    ang *= np.float32(_ORI_BINS / 360.0)
+    b = ws.rows("ori-bin", n, dx.shape[1:], np.int32)
+    np.copyto(b, ang, casting="unsafe")
     b[b >= _ORI_BINS] = 0
     b += (np.arange(n, dtype=np.int32) * _ORI_BINS)[:, None]
     bf = b.ravel()
@@ -512,34 +609,35 @@ def _orientation(maps: _HaarMaps, max_level: int, pts: _Points) -> np.ndarray:
     return np.where(a >= 360.0, 0.0, a)
 
 
-def _descriptors(maps: _HaarMaps, max_level: int, pts: _Points, extended: bool) -> np.ndarray:
-    """SURF descriptor (§4.2), float32 (N, 64) or (N, 128), rows L2-normalised.
+def _descriptors(maps: _HaarMaps, o: np.ndarray, hsz: np.ndarray, x: np.ndarray,
+                 y: np.ndarray, s: np.ndarray, angle: np.ndarray, extended: bool,
+                 out: np.ndarray) -> None:
+    """SURF descriptor (§4.2) of N keypoints into ``out``, float32 (N, 64) or (N, 128),
+    rows L2-normalised.
 
     The 20s window, rotated to the keypoint's angle, holds 4x4 sub-regions of 5x5
-    samples; Haar responses of side 2s are sampled with one ``cv2.remap`` per
-    (pyramid level, wavelet side) bucket, rotated into the keypoint frame
-    (u along the orientation, v across it), Gaussian-weighted (sigma = 3.3s) and summed
-    per sub-region by one matrix product with a (400, 16) weight matrix. Per sub-region:
-    (sum u, sum v, sum |u|, sum |v|). Extended (§4.2, SURF-128): (sum u | v<0,
-    sum u | v>=0, sum |u| | v<0, sum |u| | v>=0, sum v | u<0, sum v | u>=0,
-    sum |v| | u<0, sum |v| | u>=0).
+    samples; Haar responses of side 2s (``o, hsz`` from ``_buckets(2s)``) are sampled
+    with one ``cv2.remap`` per (pyramid level, wavelet side) bucket, rotated into the
+    keypoint frame (u along the orientation, v across it), Gaussian-weighted
+    (sigma = 3.3s) and summed per sub-region by one matrix product with a (400, 16)
+    weight matrix. Per sub-region: (sum u, sum v, sum |u|, sum |v|). Extended (§4.2,
+    SURF-128): (sum u | v<0, sum u | v>=0, sum |u| | v<0, sum |u| | v>=0, sum v | u<0,
+    sum v | u>=0, sum |v| | u<0, sum |v| | u>=0).
     """
-    n = len(pts)
-    dim = 128 if extended else 64
+    n = x.shape[0]
     if n == 0:
-        return np.zeros((0, dim), np.float32)
-    s = pts.size * (1.2 / 9.0)
-    th = np.radians(pts.angle)
+        return
+    th = np.radians(angle)
     c, sn = np.cos(th), np.sin(th)
-    o, hsz = _buckets(2.0 * s, max_level)
     c32 = c.astype(np.float32)[:, None]
     s32 = sn.astype(np.float32)[:, None]
     if not extended:
-        buf = np.empty((4, n, 400), np.float32)
-        dx, dy = _sample(maps, o, hsz, pts.x, pts.y, s, _DESC_X, _DESC_Y, rot=(c, sn),
-                         out=(buf[0], buf[1]))
+        ws = maps.ws
+        buf = ws.rows("desc-buf", 4 * n, (400,)).reshape(4, n, 400)
+        dx, dy = _sample(maps, o, hsz, x, y, s, _DESC_X, _DESC_Y, rot=(c, sn),
+                         out=(buf[0], buf[1]), tag="desc-")
         u, v = buf[2], buf[3]
-        tmp = np.empty((n, 400), np.float32)
+        tmp = ws.rows("desc-tmp", n, (400,))
         np.multiply(dx, c32, out=u)
         np.multiply(dy, s32, out=tmp)
         u += tmp
@@ -548,16 +646,16 @@ def _descriptors(maps: _HaarMaps, max_level: int, pts: _Points, extended: bool) 
         v -= tmp
         np.abs(u, out=u)
         np.abs(v, out=v)
-        sums = (buf.reshape(4 * n, 400) @ _DESC_W).reshape(4, n, 16)
-        d = np.empty((n, 16, 4), np.float32)
+        sums = np.matmul(buf.reshape(4 * n, 400), _DESC_W,
+                         out=ws.rows("desc-sums", 4 * n, (16,))).reshape(4, n, 16)
+        d = out.reshape(n, 16, 4)
         # linear sums rotate like the responses: sum u = c sum dx + s sum dy
         d[:, :, 0] = sums[0] * c32 + sums[1] * s32
         d[:, :, 1] = sums[1] * c32 - sums[0] * s32
         d[:, :, 2] = sums[2]
         d[:, :, 3] = sums[3]
-        d = d.reshape(n, 64)
     else:
-        dx, dy = _sample(maps, o, hsz, pts.x, pts.y, s, _DESC_X, _DESC_Y, rot=(c, sn))
+        dx, dy = _sample(maps, o, hsz, x, y, s, _DESC_X, _DESC_Y, rot=(c, sn))
         u = dx * c32 + dy * s32
         v = dy * c32 - dx * s32
         vneg = v < 0
@@ -574,11 +672,38 @@ def _descriptors(maps: _HaarMaps, max_level: int, pts: _Points, extended: bool) 
         np.copyto(buf[6], np.where(uneg, av, zero))
         np.subtract(av, buf[6], out=buf[7])
         sums = buf.reshape(8 * n, 400) @ _DESC_W
-        d = np.ascontiguousarray(sums.reshape(8, n, 16).transpose(1, 2, 0).reshape(n, 128))
-    norm = np.sqrt(np.einsum("ij,ij->i", d, d))
+        out.reshape(n, 16, 8)[:] = sums.reshape(8, n, 16).transpose(1, 2, 0)
+    norm = np.sqrt(np.einsum("ij,ij->i", out, out))
     norm[norm == 0] = 1.0
-    d /= norm[:, None].astype(np.float32)
-    return d
+    out /= norm[:, None].astype(np.float32)
+
+
+# keypoints per block in the description pass: keeps the block's working set (about
+# 1.5 MB) in the L2 cache, which makes the element-wise passes several times faster
+_BLOCK = 256
+
+
+def _describe(maps: _HaarMaps, max_level: int, pts: _Points, upright: bool,
+              extended: bool, orient_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Orientation (§4.1, unless ``upright``) and descriptors (§4.2) of keypoints sorted
+    by descriptor bucket; processed in blocks of ``_BLOCK`` keypoints.
+
+    Returns ``(angle float64 (N,), descriptors float32 (N, 64|128))``.
+    """
+    n = len(pts)
+    dim = 128 if extended else 64
+    desc = np.zeros((0 if orient_only else n, dim), np.float32)
+    angle = np.zeros(n)
+    s = pts.size * (1.2 / 9.0)
+    od, hd = _buckets(2.0 * s, max_level)
+    oo, ho = _buckets(4.0 * s, max_level)
+    for a in range(0, n, _BLOCK):
+        b = slice(a, min(n, a + _BLOCK))
+        if not upright:
+            angle[b] = _orientation(maps, oo[b], ho[b], pts.x[b], pts.y[b], s[b])
+        if not orient_only:
+            _descriptors(maps, od[b], hd[b], pts.x[b], pts.y[b], s[b], angle[b], extended, desc[b])
+    return angle, desc
 
 
 # ----------------------------------------------------------------------------------
@@ -617,6 +742,18 @@ class Surf:
         self.setExtended(extended)
         self.setUpright(upright)
         self.last_timing: dict[str, float] = {}
+        self._local = threading.local()
+
+    def _workspace(self) -> _Workspace:
+        ws = getattr(self._local, "ws", None)
+        if ws is None:
+            ws = self._local.ws = _Workspace()
+        return ws
+
+    def release_buffers(self) -> None:
+        """Free the scratch arrays this thread keeps between calls (about 20 float32
+        images' worth for the largest image seen)."""
+        self._local.ws = None
 
     # ----- parameters --------------------------------------------------------------
     def getHessianThreshold(self) -> float:
@@ -688,7 +825,7 @@ class Surf:
             lev = pyr.level(o)
             if lev is None:
                 break
-            parts.append(_detect_octave(lev, o, self._n_layers, self._threshold))
+            parts.append(_detect_octave(lev, o, self._n_layers, self._threshold, pyr.ws))
         pts = _Points.concat(parts)
         if mask is not None and len(pts):
             h, w = mask.shape
@@ -702,16 +839,12 @@ class Surf:
         if n == 0:
             return pts, np.zeros((0, self.descriptorSize()), np.float32)
         max_level = pyr.max_level()
-        maps = _HaarMaps(pyr)
+        maps = _HaarMaps(pyr, pyr.ws)
         # sort by descriptor bucket so that each bucket is one contiguous block
         o, hsz = _buckets(2.4 / 9.0 * pts.size, max_level)
         order = np.argsort(o * 4096 + hsz, kind="stable")
         sp = pts.take(order)
-        if self._upright:
-            sp.angle = np.zeros(n)
-        else:
-            sp.angle = _orientation(maps, max_level, sp)
-        desc = _descriptors(maps, max_level, sp, self._extended)
+        sp.angle, desc = _describe(maps, max_level, sp, self._upright, self._extended)
         inv = np.empty_like(order)
         inv[order] = np.arange(n)
         return sp.take(inv), desc[inv]
@@ -732,10 +865,14 @@ class Surf:
         """
         gray = _as_gray(image)
         mask = _check_mask(mask, gray.shape)
-        pyr = _Pyramid(gray)
+        pyr = _Pyramid(gray, self._workspace())
         pts = self._detect_points(pyr, mask)
         if not self._upright and len(pts):
-            pts.angle = _orientation(_HaarMaps(pyr), pyr.max_level(), pts)
+            max_level = pyr.max_level()
+            o, hsz = _buckets(2.4 / 9.0 * pts.size, max_level)
+            order = np.argsort(o * 4096 + hsz, kind="stable")
+            ang, _ = _describe(_HaarMaps(pyr, pyr.ws), max_level, pts.take(order), False, False, True)
+            pts.angle[order] = ang
         return pts.to_keypoints()
 
     def compute(self, image: np.ndarray, keypoints) -> tuple[tuple[cv2.KeyPoint, ...], np.ndarray]:
@@ -750,7 +887,7 @@ class Surf:
         descriptors : ndarray float32 (N, 64) or (N, 128)
         """
         gray = _as_gray(image)
-        return self._compute(_Pyramid(gray), keypoints)
+        return self._compute(_Pyramid(gray, self._workspace()), keypoints)
 
     def _compute(self, pyr: _Pyramid, keypoints):
         if keypoints is None:
@@ -782,12 +919,10 @@ class Surf:
         Timings of the last call (seconds) are left in ``self.last_timing``
         (``detect``, ``describe``).
         """
-        import time
-
         gray = _as_gray(image)
         mask = _check_mask(mask, gray.shape)
         t0 = time.perf_counter()
-        pyr = _Pyramid(gray)
+        pyr = _Pyramid(gray, self._workspace())
         if useProvidedKeypoints:
             return self._compute(pyr, keypoints)
         pts = self._detect_points(pyr, mask)
