@@ -16,8 +16,8 @@ from PySide6 import QtCore, QtWidgets
 
 __all__ = ["XyzReadout", "COLUMNS"]
 
-COLUMNS = ("object", "method", "X cam", "Y cam", "Z cam", "X base", "Y base", "Z base",
-           "± base (x, y, z)", "disparity px", "ray gap mm")
+COLUMNS = ("object", "method", "camera X, Y, Z mm", "base X, Y, Z mm", "± base mm",
+           "disparity px", "ray gap mm")
 
 
 def _mm(v) -> str:
@@ -63,9 +63,8 @@ class XyzReadout(QtWidgets.QGroupBox):
         cam = p.camera_mm
         base = p.base_mm or (None, None, None)
         sig = p.sigma_base_mm
-        cells = [name, label, _mm(cam[0]), _mm(cam[1]), _mm(cam[2]), _mm(base[0]), _mm(base[1]),
-                 _mm(base[2]),
-                 "–" if sig is None else "± " + ", ".join(f"{v:.1f}" for v in sig),
+        cells = [name, label, ", ".join(_mm(v) for v in cam), ", ".join(_mm(v) for v in base),
+                 "–" if sig is None else ", ".join(f"{v:.1f}" for v in sig),
                  f"{p.disparity_px:.1f}", f"{p.ray_gap_mm:.2f}"]
         for c, text in enumerate(cells):
             item = QtWidgets.QTableWidgetItem(text)

@@ -96,8 +96,8 @@ def test_the_readout_shows_camera_and_base_positions_disparity_and_sigma(qtbot):
     assert len(rows) == 2
     tri = rows[0]
     assert tri[:2] == ["yellow_clip", "triangulation"]
-    assert tri[2:8] == ["10.0", "-20.0", "386.0", "452.3", "11.2", "12.1"]
-    assert tri[8] == "± 0.3, 0.2, 1.4" and tri[9] == "81.2"
+    assert tri[2:4] == ["10.0, -20.0, 386.0", "452.3, 11.2, 12.1"]
+    assert tri[4] == "0.3, 0.2, 1.4" and tri[5] == "81.2" and tri[6] == "0.05"
     assert rows[1][1] == "paper (2)-(4)"
     r.show_measurement(_measurement())  # the same object again: updated, not appended
     assert len(r.rows()) == 2
