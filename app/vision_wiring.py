@@ -118,6 +118,7 @@ class VisionController(QtCore.QObject):
 
         # [teaching] pane drag -> dialog -> library -> worker
         pane.roi_selected.connect(self.open_teach_dialog)
+        pane.teach_mode_changed.connect(self._teach_mode_changed)
         lw = self.library_widget
         lw.problem.connect(console.log_pane.append)
         lw.models_changed.connect(self._on_models)
@@ -144,6 +145,10 @@ class VisionController(QtCore.QObject):
         self.reteach_name = name
         self.console.pane.set_teach_mode(True)
         self.console.log_pane.append("info", f"re-teach “{name}”: drag a box around it")
+
+    def _teach_mode_changed(self, on: bool) -> None:
+        if not on:  # leaving teach mode ends a pending re-teach
+            self.reteach_name = None
 
     @QtCore.Slot(object)
     def open_teach_dialog(self, roi) -> TeachDialog | None:

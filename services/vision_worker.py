@@ -40,14 +40,14 @@ class VisionResult:
         ``seq``, ``source``).
     identification : Identification
     elapsed_ms : float
-        Wall time of the identification, milliseconds.
+        Wall time of the identification, milliseconds (0 when not measured).
     models : tuple of Model
         The model set it ran with (the overlays take the crops from here).
     """
 
     frame: Any
     identification: Identification
-    elapsed_ms: float
+    elapsed_ms: float = 0.0
     models: tuple[Model, ...] = ()
 
     def model(self, name: str) -> Model | None:
