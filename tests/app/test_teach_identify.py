@@ -57,6 +57,15 @@ def _top_face(truth, name) -> tuple[np.ndarray, np.ndarray]:
     return px, _project(truth, [o["x"], o["y"], top])
 
 
+def _x_axis_angle(truth, name) -> float:
+    """Image direction (deg, from image x towards image y) of an object's x axis."""
+    o = next(o for o in truth["objects"] if o["name"] == name)
+    yaw, top = np.radians(o["yaw_deg"]), o["z"] + o["height_mm"]
+    a = _project(truth, [o["x"], o["y"], top])
+    b = _project(truth, [o["x"] + 10 * np.cos(yaw), o["y"] + 10 * np.sin(yaw), top])
+    return float(np.degrees(np.arctan2(*(b - a)[::-1])) % 360.0)
+
+
 def _frame_after(qtbot, console, t_after: float):
     qtbot.waitUntil(lambda: (f := console.latest()) is not None and f.timestamp > t_after,
                     timeout=5000)
@@ -74,6 +83,7 @@ def test_teach_by_dragging_then_the_yellow_clip_is_identified_and_the_white_is_n
                     and console.latest_frame.timestamp > t_placed + 0.3, timeout=5000)
 
     truth = sim_cell.truth()
+    taught_axis = _x_axis_angle(truth, "yellow_clip")
     face, _ = _top_face(truth, "yellow_clip")
     x0, y0 = np.ceil(face.min(0) + 3.0)    # 3 px inside the printed face's edges
     x1, y1 = np.floor(face.max(0) - 3.0)
@@ -124,8 +134,9 @@ def test_teach_by_dragging_then_the_yellow_clip_is_identified_and_the_white_is_n
     d = accepted[0]
     assert d.model_name == "yellow clip"
     assert np.hypot(*(d.centre - yellow_px)) < CENTRE_TOL_PX, (d.centre, yellow_px)
-    assert abs(((d.angle_deg - 30.0) + 180.0) % 360.0 - 180.0) < 5.0 or \
-        abs(((d.angle_deg + 30.0) + 180.0) % 360.0 - 180.0) < 5.0, d.angle_deg
+    # the angle is the turn of the crop's x axis: the clip's turn as the camera sees it
+    want = (_x_axis_angle(truth, "yellow_clip") - taught_axis) % 360.0
+    assert abs((d.angle_deg - want + 180.0) % 360.0 - 180.0) < 3.0, (d.angle_deg, want)
     near_white = [x for x in result.identification.detections
                   if x.centre is not None and np.hypot(*(x.centre - white_px)) < 10]
     assert near_white and not any(x.accepted for x in near_white), \
@@ -142,7 +153,8 @@ def test_teach_by_dragging_then_the_yellow_clip_is_identified_and_the_white_is_n
     assert np.hypot(*(again.accepted[0].centre - yellow_px)) < CENTRE_TOL_PX
     print(f"\nvision {vision.worker.rate_hz:.1f} Hz, last identification "
           f"{result.elapsed_ms:.0f} ms; camera pane {getattr(pane, 'fps', 0.0):.1f} fps; "
-          f"centre error {np.hypot(*(d.centre - yellow_px)):.2f} px, "
+          f"centre error {np.hypot(*(d.centre - yellow_px)):.2f} px, angle {d.angle_deg:.1f} "
+          f"(true {want:.1f}) deg, "
           f"{d.inliers} inliers, colour {d.colour_score:.0f}; white: {near_white[0].detail}")
 
 
