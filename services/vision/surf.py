@@ -851,17 +851,25 @@ class Surf:
 
     # ----- cv2.Feature2D interface ---------------------------------------------------
     def detect(self, image: np.ndarray, mask: np.ndarray | None = None) -> tuple[cv2.KeyPoint, ...]:
-        """Detect keypoints (Fast-Hessian, §3) without orientation.
+        """Detect keypoints (Fast-Hessian, §3) and, unless ``upright``, assign their
+        orientation (§4.1).
 
         Parameters
         ----------
-        image : ndarray uint8, (H, W), (H, W, 3) BGR or (H, W, 4) BGRA
-        mask : ndarray uint8 (H, W) or None; keypoints where it is 0 are dropped.
+        image : ndarray uint8, (H, W) grey, (H, W, 3) BGR or (H, W, 4) BGRA
+        mask : ndarray uint8 (H, W) or None; keypoints whose rounded centre falls on a
+            zero are dropped.
 
         Returns
         -------
-        tuple of cv2.KeyPoint (angle 0 unless oriented by ``compute``... see
-        ``detectAndCompute``). Orientation is assigned here too unless ``upright``.
+        tuple of cv2.KeyPoint
+            In octave, layer, row-major order. Same keypoints (and angles) as
+            ``detectAndCompute``.
+
+        Raises
+        ------
+        ValueError
+            If the image or mask is not as described.
         """
         gray = _as_gray(image)
         mask = _check_mask(mask, gray.shape)
@@ -878,8 +886,9 @@ class Surf:
     def compute(self, image: np.ndarray, keypoints) -> tuple[tuple[cv2.KeyPoint, ...], np.ndarray]:
         """Describe given keypoints (§4).
 
-        Orientation is (re)assigned (§4.1) unless ``upright``; keypoints with a
-        non-finite position or a size <= 0 are dropped.
+        Orientation is (re)assigned (§4.1) unless ``upright``; keypoints whose centre
+        is not on the image (or not finite) or whose size is not > 0 are dropped, as
+        OpenCV drops keypoints it cannot describe.
 
         Returns
         -------
@@ -893,7 +902,10 @@ class Surf:
         if keypoints is None:
             keypoints = ()
         pts = _Points.from_keypoints(list(keypoints))
-        ok = np.isfinite(pts.x) & np.isfinite(pts.y) & np.isfinite(pts.size) & (pts.size > 0)
+        h, w = pyr.levels[0].shape
+        with np.errstate(invalid="ignore"):
+            ok = (np.isfinite(pts.size) & (pts.size > 0) & (pts.x >= -0.5) & (pts.x < w - 0.5)
+                  & (pts.y >= -0.5) & (pts.y < h - 0.5))
         if not ok.all():
             pts = pts.take(ok)
         pts, desc = self._describe_points(pyr, pts)

@@ -397,5 +397,11 @@ def test_bad_keypoints():
     with pytest.raises(ValueError, match="cv2.KeyPoint"):
         Surf().compute(img, [(1.0, 2.0)])
     # degenerate keypoints are dropped, as OpenCV drops those it cannot describe
-    kps, desc = Surf().compute(img, [cv2.KeyPoint(10, 10, 0), cv2.KeyPoint(60, 60, 20)])
+    kps, desc = Surf().compute(img, [cv2.KeyPoint(10, 10, 0), cv2.KeyPoint(60, 60, 20),
+                                     cv2.KeyPoint(-30, 50, 20), cv2.KeyPoint(50, 130, 20),
+                                     cv2.KeyPoint(float("nan"), 5, 20)])
     assert len(kps) == 1 and desc.shape == (1, 64)
+    assert kps[0].pt == (60.0, 60.0)
+    # keypoints larger than the image and than every octave are still described
+    kps, desc = Surf(n_octaves=1).compute(img, [cv2.KeyPoint(60, 60, 150)])
+    assert desc.shape == (1, 64) and abs(np.linalg.norm(desc) - 1) < 1e-5
