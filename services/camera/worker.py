@@ -1,0 +1,222 @@
+"""The capture loop: reads a :class:`FrameSource` in its own QThread, newest frame wins.
+
+    [FrameSource] --read()--> CaptureWorker.run (QThread) --> single slot --latest()--> view
+                                                           \\--frame_ready(seq)
+
+The worker keeps exactly one frame, the newest, behind a lock: a slow consumer skips
+frames, it never makes a queue grow. The view pulls with :meth:`CaptureWorker.latest`.
+A source that fails or stops delivering is closed and re-opened with exponential
+back-off, each time reported on ``errored``; no exception leaves the loop.
+
+The app starts and stops it with :func:`start_capture` / :func:`stop_capture`.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from PySide6 import QtCore
+
+from services.camera.frame import Frame, as_bgr
+from services.camera.sources import FrameSource, source_for
+
+__all__ = ["CaptureWorker", "start_capture", "stop_capture"]
+
+_FIRST_BACKOFF_S = 0.2
+
+
+class CaptureWorker(QtCore.QObject):
+    """Reads frames from ``source`` until :meth:`stop`.
+
+    Parameters
+    ----------
+    source : FrameSource
+        Opened or not; the worker opens it (again after a loss).
+    max_fps : float, optional, keyword-only
+        Publish at most this many frames per second. The source is still read as fast
+        as it delivers, so a live stream's buffers never fill with stale frames.
+    reopen_max_s : float, keyword-only
+        Longest wait between attempts to re-open a lost source.
+    fps_window_s : float, keyword-only
+        ``fps_measured`` is emitted once per window with the published rate.
+
+    Signals
+    -------
+    frame_ready(int seq)
+        Once per newly published frame.
+    opened(str description), errored(str message), fps_measured(float), finished()
+    """
+
+    frame_ready = QtCore.Signal(int)
+    opened = QtCore.Signal(str)
+    errored = QtCore.Signal(str)
+    fps_measured = QtCore.Signal(float)
+    finished = QtCore.Signal()
+
+    def __init__(self, source: FrameSource, *, max_fps: float | None = None,
+                 reopen_max_s: float = 5.0, fps_window_s: float = 1.0,
+                 parent: QtCore.QObject | None = None) -> None:
+        super().__init__(parent)
+        if max_fps is not None and not max_fps > 0:
+            raise ValueError(f"max_fps must be positive, got {max_fps!r}")
+        self.source = source
+        self.max_fps = max_fps
+        self.reopen_max_s = float(reopen_max_s)
+        self.fps_window_s = float(fps_window_s)
+        self._lock = threading.Lock()
+        self._latest: Frame | None = None
+        self._stop = threading.Event()
+        self._running = False
+        self.frames_read = 0        # every frame the source gave
+        self.frames_published = 0   # those that became latest()
+        self.reopen_count = 0
+
+    def latest(self) -> Frame | None:
+        """The newest frame, or None before the first one. Safe from any thread."""
+        with self._lock:
+            return self._latest
+
+    def stop(self) -> None:
+        """Ask the loop to end; safe from any thread, returns at once."""
+        self._stop.set()
+        try:
+            self.source.interrupt()
+        except Exception:  # a source's interrupt must not break stopping
+            pass
+
+    @property
+    def running(self) -> bool:
+        return self._running
+
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop.is_set()
+
+    @QtCore.Slot()
+    def run(self) -> None:
+        """The loop; runs in the worker's thread until :meth:`stop`."""
+        self._running = True
+        try:
+            self._loop()
+        except Exception as exc:  # the loop boundary: report, never propagate
+            self.errored.emit(f"{self.source.description}: capture stopped: "
+                              f"{type(exc).__name__}: {exc}")
+        finally:
+            try:
+                self.source.close()
+            except Exception as exc:
+                self.errored.emit(f"{self.source.description}: close failed: {exc}")
+            self._running = False
+            self.finished.emit()
+
+    def _pause(self, seconds: float) -> None:
+        self._stop.wait(seconds)
+
+    def _loop(self) -> None:
+        src = self.source
+        desc = src.description
+        backoff = _FIRST_BACKOFF_S
+        is_open = False
+        seq = 0
+        min_gap = 1.0 / self.max_fps if self.max_fps else 0.0
+        last_pub = -1e9
+        window_t0: float | None = None  # the window starts at a frame: rate = intervals / time
+        window_n = 0
+        while not self._stop.is_set():
+            if not is_open:
+                try:
+                    src.open()
+                except Exception as exc:
+                    self.errored.emit(f"{exc}; trying again in {backoff:g} s")
+                    self._pause(backoff)
+                    backoff = min(backoff * 2.0, self.reopen_max_s)
+                    continue
+                is_open = True
+                backoff = _FIRST_BACKOFF_S
+                self.opened.emit(desc)
+                window_t0, window_n = None, 0
+            why = ""
+            try:
+                img = src.read()
+            except Exception as exc:
+                img, why = None, f"{type(exc).__name__}: {exc}"
+            if self._stop.is_set():
+                break
+            if img is None:
+                if getattr(src, "at_end", False):
+                    self.errored.emit(f"{desc}: end of the recording")
+                    break
+                self.errored.emit(f"{desc}: no frame ({why or 'the source stopped delivering'})"
+                                  f"; re-opening in {backoff:g} s")
+                src.close()
+                is_open = False
+                self.reopen_count += 1
+                self._pause(backoff)
+                backoff = min(backoff * 2.0, self.reopen_max_s)
+                continue
+            self.frames_read += 1
+            now = time.monotonic()
+            if now - last_pub < min_gap:
+                continue
+            try:
+                img = as_bgr(img)
+            except ValueError as exc:
+                self.errored.emit(f"{desc}: frame skipped: {exc}")
+                continue
+            if img.flags.writeable:
+                img.flags.writeable = False  # shared across threads from here on
+            frame = Frame(img, now, seq, desc)
+            seq += 1
+            last_pub = now
+            with self._lock:
+                self._latest = frame
+            self.frames_published += 1
+            self.frame_ready.emit(frame.seq)
+            if window_t0 is None:
+                window_t0, window_n = now, 0
+            else:
+                window_n += 1
+                if now - window_t0 >= self.fps_window_s:
+                    self.fps_measured.emit(window_n / (now - window_t0))
+                    window_t0, window_n = now, 0
+
+
+def start_capture(source: FrameSource | str, *, max_fps: float | None = None,
+                  reopen_max_s: float = 5.0) -> tuple[QtCore.QThread, CaptureWorker]:
+    """Make a worker for ``source`` (a FrameSource or a ``camera.source`` spec), start it
+    in a new QThread and return both; the caller connects to the worker's signals.
+
+    The thread is started from the caller's event loop (a zero-time timer), so signals
+    connected right after this call are in place before the worker's first emission;
+    call it from a thread whose Qt event loop runs (the GUI thread). A worker stopped
+    before that never starts.
+
+    Raises
+    ------
+    CameraError
+        If ``source`` is a spec that names no source (see :func:`source_for`). A source
+        that exists but will not open is reported on ``errored`` and retried.
+    """
+    src = source_for(source) if isinstance(source, str) else source
+    thread = QtCore.QThread()
+    thread.setObjectName(f"capture: {src.description}")
+    worker = CaptureWorker(src, max_fps=max_fps, reopen_max_s=reopen_max_s)
+    worker.moveToThread(thread)
+    thread.started.connect(worker.run)
+    worker.finished.connect(thread.quit)
+
+    def _start() -> None:
+        if not worker.stop_requested:
+            thread.start()
+
+    QtCore.QTimer.singleShot(0, thread, _start)
+    return thread, worker
+
+
+def stop_capture(thread: QtCore.QThread, worker: CaptureWorker, *,
+                 timeout_s: float = 3.0) -> bool:
+    """Stop the worker and wait for its thread; True when the thread has ended."""
+    worker.stop()
+    thread.quit()
+    return bool(thread.wait(max(1, int(timeout_s * 1000))))
