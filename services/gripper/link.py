@@ -1,0 +1,424 @@
+"""The console's link to the gripper microcontroller: NMEA-style sentences over QSerialPort.
+
+    [caller] --open/close/status/stop--> PendingCommand --$...*HH--> [gripper]
+    [gripper] --$ACK/$DONE/$STA/$NAK--> SentenceFramer --> decode_reply --> PendingCommand
+
+115200 baud (the settings' ``baud``), 8 data bits, no parity, 1 stop bit, no flow
+control. Sequence numbers run 1..65535 and wrap, skipping any still pending. Garbage,
+truncated sentences and bad checksums from the device are reported on
+``protocol_error`` and ``log``; the link stays up. If the port errors or disappears,
+every pending command fails with "gripper link lost" and the port is re-opened with
+back-off. Nothing is ever re-sent.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from collections import OrderedDict
+from typing import Any, Protocol, runtime_checkable
+
+from PySide6 import QtCore, QtSerialPort
+
+from services.commands import ACCEPTED, PENDING, PendingCommand
+from services.gripper import protocol as gp
+from services.settings import GripperSettings
+
+__all__ = ["GripperLinkLike", "GripperLink", "NOT_CONNECTED", "LINK_LOST", "LINK_CLOSED"]
+
+NOT_CONNECTED = "gripper link not connected"
+LINK_LOST = "gripper link lost"
+LINK_CLOSED = "gripper link closed"
+_FIRST_BACKOFF_S = 0.2
+_RETIRED_KEPT = 256
+
+_SP = QtSerialPort.QSerialPort
+# Errors after which the port is no use any more: close it, fail what is pending, re-open.
+_FATAL = {_SP.SerialPortError.ResourceError, _SP.SerialPortError.ReadError,
+          _SP.SerialPortError.WriteError, _SP.SerialPortError.DeviceNotFoundError,
+          _SP.SerialPortError.PermissionError, _SP.SerialPortError.UnknownError}
+
+
+@runtime_checkable
+class GripperLinkLike(Protocol):
+    """What the pick sequence and the app need from a gripper link."""
+
+    connected: Any        # Signal()
+    disconnected: Any     # Signal(str)
+    state_changed: Any    # Signal(str)
+    status_received: Any  # Signal(object)  gripper.protocol.Status
+    log: Any              # Signal(str, str)
+    protocol_error: Any   # Signal(str)
+
+    @property
+    def state(self) -> str: ...
+
+    def open_port(self, name: str) -> None: ...
+
+    def close(self) -> None: ...
+
+    def open_fingers(self) -> PendingCommand: ...
+
+    def close_fingers(self, force_n: float) -> PendingCommand: ...
+
+    def query_status(self) -> PendingCommand: ...
+
+    def stop_fingers(self) -> PendingCommand: ...
+
+
+def _describe_nak(rep: gp.Nak) -> str:
+    try:
+        name = gp.NakCode(rep.code).name
+    except ValueError:
+        name = "code not in the manual"
+    return f"NAK {rep.seq} {rep.code} ({name}) {rep.text}".rstrip()
+
+
+class GripperLink(QtCore.QObject):
+    """Gripper link over a serial port (a real RS-232 device or the simulator's pty).
+
+    Parameters
+    ----------
+    settings : GripperSettings
+        Baud rate and timeouts.
+    poll_status_hz : float or None, keyword-only
+        Ask for a status this often while connected (``status_received``); None or 0
+        disables polling.
+    reopen_max_s : float, keyword-only
+        Longest wait between attempts to re-open a lost port.
+    parent : QObject, optional
+
+    Signals
+    -------
+    connected(), disconnected(str reason), state_changed(str),
+    status_received(object Status), log(str level, str message), protocol_error(str)
+    """
+
+    connected = QtCore.Signal()
+    disconnected = QtCore.Signal(str)
+    state_changed = QtCore.Signal(str)
+    status_received = QtCore.Signal(object)
+    log = QtCore.Signal(str, str)
+    protocol_error = QtCore.Signal(str)
+
+    def __init__(self, settings: GripperSettings, *, poll_status_hz: float | None = 10.0,
+                 reopen_max_s: float = 5.0, parent: QtCore.QObject | None = None) -> None:
+        super().__init__(parent)
+        self.settings = settings
+        self.reopen_max_s = float(reopen_max_s)
+        self._state = "disconnected"
+        self._name: str | None = None
+        self._want = False
+        self._backoff = _FIRST_BACKOFF_S
+        self._next_seq = 1
+        self._pending: dict[int, PendingCommand] = {}
+        self._retired: OrderedDict[int, str] = OrderedDict()
+        self._framer = gp.SentenceFramer()
+        self._poll_cmd: PendingCommand | None = None
+        self.sent_sentences: list[bytes] = []  # last sentences written (diagnostics)
+
+        self._port = _SP(self)
+        self._port.readyRead.connect(self._on_ready_read)
+        self._port.errorOccurred.connect(self._on_port_error)
+        self._reopen_timer = QtCore.QTimer(self)
+        self._reopen_timer.setSingleShot(True)
+        self._reopen_timer.timeout.connect(self._attempt)
+        self._poll_timer = QtCore.QTimer(self)
+        self._poll_timer.timeout.connect(self._poll)
+        self._poll_hz = 0.0
+        self.set_status_polling(poll_status_hz)
+
+    # --- port ---------------------------------------------------------------------------
+    @property
+    def state(self) -> str:
+        """``"disconnected"``, ``"connecting"`` or ``"connected"``."""
+        return self._state
+
+    @property
+    def port_name(self) -> str | None:
+        return self._name
+
+    @property
+    def pending_count(self) -> int:
+        return len(self._pending)
+
+    def open_port(self, name: str) -> None:
+        """Open serial device ``name`` and keep re-opening it until :meth:`close`."""
+        if not name:
+            raise ValueError("gripper serial port name is empty")
+        if self._state != "disconnected":
+            self._drop(f"{LINK_LOST} (switching to {name})", reopen=False)
+        self._name = str(name)
+        self._want = True
+        self._backoff = _FIRST_BACKOFF_S
+        self._attempt()
+
+    def close(self) -> None:
+        """Close the port and stop re-opening; pending commands fail "gripper link closed"."""
+        self._want = False
+        self._reopen_timer.stop()
+        if self._state != "disconnected":
+            self._drop(LINK_CLOSED, reopen=False)
+        if self._port.isOpen():
+            self._port.close()
+
+    def set_status_polling(self, hz: float | None) -> None:
+        """Ask for a status ``hz`` times a second while connected; None or 0 stops it."""
+        self._poll_hz = float(hz or 0.0)
+        if self._poll_hz > 0:
+            self._poll_timer.setInterval(max(1, round(1000.0 / self._poll_hz)))
+            if self._state == "connected":
+                self._poll_timer.start()
+        else:
+            self._poll_timer.stop()
+
+    def _set_state(self, state: str) -> None:
+        if state != self._state:
+            self._state = state
+            self.state_changed.emit(state)
+
+    @QtCore.Slot()
+    def _attempt(self) -> None:
+        if not self._want or self._name is None:
+            return
+        if self._port.isOpen():
+            self._port.close()
+        self._framer.clear()
+        self._set_state("connecting")
+        p = self._port
+        p.setPortName(self._name)
+        p.setBaudRate(int(self.settings.baud))
+        p.setDataBits(_SP.DataBits.Data8)
+        p.setParity(_SP.Parity.NoParity)
+        p.setStopBits(_SP.StopBits.OneStop)
+        p.setFlowControl(_SP.FlowControl.NoFlowControl)
+        if not p.open(QtCore.QIODevice.OpenModeFlag.ReadWrite):
+            why = p.errorString()
+            self._set_state("disconnected")
+            self._schedule_reopen(f"cannot open {self._name} ({why})")
+            return
+        p.clear()  # drop whatever a previous session left in the buffers
+        self._backoff = _FIRST_BACKOFF_S
+        self._set_state("connected")
+        self.log.emit("info", f"gripper: port {self._name} open "
+                      f"({self.settings.baud} 8N1, no flow control)")
+        self.connected.emit()
+        if self._poll_hz > 0 and self._state == "connected":
+            self._poll_timer.start()
+
+    def _schedule_reopen(self, why: str) -> None:
+        if not self._want:
+            return
+        delay = self._backoff
+        self._backoff = min(self._backoff * 2.0, self.reopen_max_s)
+        self.log.emit("warning", f"gripper: {why}; re-opening in {delay:g} s")
+        self._reopen_timer.start(round(delay * 1000))
+
+    @QtCore.Slot(_SP.SerialPortError)
+    def _on_port_error(self, error) -> None:
+        if error == _SP.SerialPortError.NoError or self._state != "connected":
+            return
+        why = self._port.errorString()
+        if error in _FATAL:
+            # leave the error handler before closing the port under Qt's feet
+            QtCore.QTimer.singleShot(0, self, lambda: self._lost(f"{LINK_LOST} ({why})"))
+        else:
+            self.log.emit("warning", f"gripper: serial port error ({why})")
+
+    def _lost(self, reason: str) -> None:
+        if self._state == "connected":
+            self._drop(reason, reopen=True)
+
+    def _drop(self, reason: str, *, reopen: bool) -> None:
+        was_connected = self._state == "connected"
+        self._poll_timer.stop()
+        self._set_state("disconnected")
+        pending, self._pending = self._pending, {}
+        for seq, cmd in pending.items():
+            self._retire(seq, cmd.kind)
+            cmd.mark_failed(reason)
+        self._poll_cmd = None
+        if self._port.isOpen():
+            self._port.close()
+        if was_connected:
+            self.log.emit("error" if reopen else "info", f"gripper: {reason}")
+            self.disconnected.emit(reason)
+        if reopen:
+            self._schedule_reopen(reason)
+
+    # --- commands -----------------------------------------------------------------------
+    def open_fingers(self) -> PendingCommand:
+        """Open fully: ``accepted`` on ACK, ``done(None)`` on DONE."""
+        seq = self._new_seq()
+        return self._send(PendingCommand(seq, "OPEN"), gp.Open(seq))
+
+    def close_fingers(self, force_n: float) -> PendingCommand:
+        """Close until the fingers press with ``force_n`` newtons, in (0, 40].
+
+        ``accepted`` on ACK; on DONE the link asks for a status and finishes with it:
+        ``done(Status)`` (``held`` tells whether something is between the fingers).
+        A force out of range fails at once and nothing is sent.
+        """
+        seq = self._new_seq()
+        cmd = PendingCommand(seq, "CLOSE")
+        try:
+            f = float(force_n)
+        except (TypeError, ValueError):
+            f = math.nan
+        if not (math.isfinite(f) and 0.0 < f <= gp.MAX_FORCE_N):
+            reason = (f"close force must be in (0, {gp.MAX_FORCE_N:g}] N, got {force_n!r}; "
+                      "nothing sent")
+            self.log.emit("error", f"gripper: CLOSE #{seq} refused: {reason}")
+            cmd.fail_soon(reason)
+            return cmd
+        return self._send(cmd, gp.Close(seq, f))
+
+    def query_status(self) -> PendingCommand:
+        """Ask for a status: ``done(Status)``; every status also goes to ``status_received``."""
+        seq = self._new_seq()
+        return self._send(PendingCommand(seq, "STATUS"), gp.QueryStatus(seq))
+
+    def stop_fingers(self) -> PendingCommand:
+        """Stop the fingers where they are: ``done(None)`` on ACK."""
+        seq = self._new_seq()
+        return self._send(PendingCommand(seq, "STOP"), gp.StopFingers(seq))
+
+    def _new_seq(self) -> int:
+        for _ in range(gp.MAX_SEQ):
+            seq = self._next_seq
+            self._next_seq = seq % gp.MAX_SEQ + 1
+            if seq not in self._pending:
+                return seq
+        raise RuntimeError("all 65535 gripper sequence numbers are pending")
+
+    def _send(self, cmd: PendingCommand, msg) -> PendingCommand:
+        if self._state != "connected":
+            cmd.fail_soon(NOT_CONNECTED)
+            return cmd
+        try:
+            data = gp.encode(msg)
+        except gp.GripperProtocolError as exc:
+            cmd.fail_soon(f"cannot encode {cmd.kind}: {exc}")
+            return cmd
+        self._pending[cmd.id] = cmd
+        self._retired.pop(cmd.id, None)
+        # a weak reference: the timer belongs to the command, a strong one would be a
+        # cycle through C++ that Python's collector cannot see
+        ref = weakref.ref(cmd)
+        cmd.timer.timeout.connect(lambda: self._timed_out(ref()))
+        cmd.timer.start(round(self.settings.command_timeout_s * 1000))
+        self.sent_sentences = (self.sent_sentences + [data])[-50:]
+        self._port.write(data)
+        self._port.flush()
+        return cmd
+
+    def _retire(self, seq: int, kind: str) -> None:
+        self._retired[seq] = kind
+        while len(self._retired) > _RETIRED_KEPT:
+            self._retired.popitem(last=False)
+
+    def _release(self, cmd: PendingCommand) -> None:
+        if self._pending.get(cmd.id) is cmd:
+            del self._pending[cmd.id]
+            self._retire(cmd.id, cmd.kind)
+
+    def _finish(self, cmd: PendingCommand, result: object) -> None:
+        self._release(cmd)
+        cmd.mark_done(result)
+
+    def _fail(self, cmd: PendingCommand, reason: str) -> None:
+        self._release(cmd)
+        cmd.mark_failed(reason)
+
+    def _timed_out(self, cmd: PendingCommand | None) -> None:
+        if cmd is None or self._pending.get(cmd.id) is not cmd:
+            return
+        s = self.settings
+        if cmd.state == ACCEPTED and cmd.kind in ("OPEN", "CLOSE"):
+            reason = f"{cmd.kind} #{cmd.id}: fingers not done within {s.motion_timeout_s:g} s"
+        else:
+            reason = f"no reply to {cmd.kind} #{cmd.id} within {s.command_timeout_s:g} s"
+        self.log.emit("error", f"gripper: {reason}")
+        self._fail(cmd, reason)
+        if cmd.kind in ("OPEN", "CLOSE") and cmd.state != PENDING:
+            self.log.emit("warning", f"gripper: sending STOP after {cmd.kind} #{cmd.id} "
+                          "timed out")
+            self.stop_fingers()
+
+    @QtCore.Slot()
+    def _poll(self) -> None:
+        if self._state == "connected" and (self._poll_cmd is None or self._poll_cmd.finished):
+            self._poll_cmd = self.query_status()
+
+    # --- replies ------------------------------------------------------------------------
+    def _problem(self, message: str) -> None:
+        self.protocol_error.emit(message)
+        self.log.emit("warning", f"gripper: {message}")
+
+    @QtCore.Slot()
+    def _on_ready_read(self) -> None:
+        data = bytes(self._port.readAll().data())
+        for item in self._framer.feed(data):
+            if isinstance(item, gp.GripperProtocolError):
+                self._problem(f"bytes from the gripper skipped: {item}")
+            else:
+                self._handle(item)
+
+    def _handle(self, sentence: bytes) -> None:
+        try:
+            rep = gp.decode_reply(sentence)
+        except gp.GripperProtocolError as exc:
+            self._problem(f"bad sentence from the gripper: {exc}")
+            return
+        shown = sentence.decode("ascii", "backslashreplace")
+        cmd = self._pending.get(rep.seq)
+        if cmd is None:
+            if rep.seq in self._retired:
+                self.log.emit("info", f"gripper: late reply for {self._retired[rep.seq]} "
+                              f"#{rep.seq}, which had already ended, ignored: {shown!r}")
+            else:
+                self._problem(f"reply for unknown sequence number {rep.seq}: {shown!r}")
+            return
+        if isinstance(rep, gp.Nak):
+            reason = f"gripper refused {cmd.kind} #{cmd.id}: {_describe_nak(rep)}"
+            self.log.emit("error", f"gripper: {reason}")
+            self._fail(cmd, reason)
+            return
+        if isinstance(rep, gp.Status):
+            if cmd.kind != "STATUS":
+                self._problem(f"status for {cmd.kind} #{cmd.id}, which asked for none: {shown!r}")
+                return
+            self._finish(cmd, rep)
+            self.status_received.emit(rep)
+            return
+        if rep.command != cmd.kind:
+            self._problem(f"{type(rep).__name__.upper()} names {rep.command} but #{cmd.id} "
+                          f"is {cmd.kind}: {shown!r}")
+            return
+        if isinstance(rep, gp.Ack):
+            if cmd.state != PENDING:
+                self._problem(f"second ACK for {cmd.kind} #{cmd.id}: {shown!r}")
+            elif cmd.kind in ("OPEN", "CLOSE"):
+                cmd.mark_accepted()
+                cmd.timer.start(round(self.settings.motion_timeout_s * 1000))
+            else:  # STOP: done when acknowledged
+                cmd.mark_accepted()
+                self._finish(cmd, None)
+            return
+        # MotionDone
+        if cmd.kind == "OPEN":
+            cmd.mark_accepted()
+            self._finish(cmd, None)
+        elif cmd.kind == "CLOSE":
+            cmd.mark_accepted()
+            self._release(cmd)
+            self._finish_close_with_status(cmd)
+        else:
+            self._problem(f"DONE for {cmd.kind} #{cmd.id}, which is not a motion: {shown!r}")
+
+    def _finish_close_with_status(self, close: PendingCommand) -> None:
+        query = self.query_status()
+        query.done.connect(close.mark_done)
+        query.failed.connect(lambda why: close.mark_failed(
+            f"CLOSE #{close.id} finished, but the status after it did not arrive: {why}"))
+        close.timer.stop()
