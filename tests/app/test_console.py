@@ -148,9 +148,10 @@ def test_unreachable_robot_and_missing_gripper_are_reported_and_console_stays_up
     c.start()
     try:
         qtbot.waitUntil(lambda: c.window.indicators["camera"].state == "error", timeout=3000)
-        qtbot.waitUntil(lambda: any("robot" in m for m in c.log_pane.messages("error")),
-                        timeout=5000)
-        qtbot.waitUntil(lambda: any("gripper" in m for m in c.log_pane.messages("error")),
+        # each failure is named in the log (retries are warnings), the console stays up
+        qtbot.waitUntil(lambda: any("robot" in m and "127.0.0.1:1" in m
+                                    for m in c.log_pane.messages()), timeout=5000)
+        qtbot.waitUntil(lambda: any("ttyNOPE" in m for m in c.log_pane.messages()),
                         timeout=5000)
         assert "no-such-folder" in c.window.indicators["camera"].detail
         assert c.window.isVisible()
