@@ -40,6 +40,23 @@ class Surf:
     ------
     ValueError
         On a negative or non-finite threshold or counts < 1.
+
+    Notes
+    -----
+    Keypoint conventions are listed in the package docstring. An instance may be used
+    from several threads: scratch buffers are kept per thread (``release_buffers``
+    frees the calling thread's). Choices where the paper leaves room, or where we
+    follow OpenCV instead:
+
+    * box sums divided by each box's own area (OpenCV) rather than by the mask size;
+    * octave ``o`` filters are the 9x9 pattern scaled by ``2**o`` (OpenCV), evaluated
+      exactly on the ``2**o``-block-averaged image;
+    * interpolated extrema are kept up to 1 sample step of offset (0.5 lost 7 % of
+      repeatability on the Oxford set);
+    * the pi/3 orientation window slides in 5 degree steps;
+    * Haar wavelet sides are rounded to whole pixels of the pyramid level they are
+      sampled from (relative error <= 1/6), samples are bilinear, and samples outside
+      the image read zero response.
     """
 
     def __init__(self, hessian_threshold: float = 100.0, n_octaves: int = 4,
