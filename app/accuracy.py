@@ -6,8 +6,12 @@ coordinates from eqs. (2)-(4) with the true ones (all relative errors < 4 %). He
 1. The camera and its mount are calibrated from simulated chessboard views
    (:func:`app.calibrate.sim_calibration`); the experiment uses only those estimates,
    never the simulator's true intrinsics or mount.
-2. The yellow clip is taught from a render looking straight down at it; each view's
-   centre then comes from identification (SURF + back projection), as in the console.
+2. The yellow clip is taught from a render looking straight down at it (``--teach-depth``
+   above it); each view's centre then comes from identification (SURF + back
+   projection), as in the console, on up to three fresh frames per view. The model's
+   minimum colour score is 120 (``--min-colour``): the yellow clip scores 170-200 on
+   itself, the white clip 60-100, so the settings' default of 60 lets the white clip
+   pass. When several candidates pass, the best colour match is taken.
 3. Ten camera poses put the clip at depths 250-600 mm (camera z), at varied lateral
    offsets, tilts and rolls. The robot moves the camera D along its own x axis,
    commanded with the calibrated mount, and both views are rendered from where the
@@ -49,7 +53,7 @@ __all__ = ["MAX_RELATIVE_ERROR", "MAX_MEAN_ABS_MM", "run_experiment", "add_argum
 
 MAX_RELATIVE_ERROR = 0.01      # per axis, every position (the paper reports < 4 %)
 MAX_MEAN_ABS_MM = 2.0          # mean absolute 3-D error
-TEACH_DEPTH_MM = 400.0
+TEACH_DEPTH_MM = 470.0  # measured: fewer misses at 560-600 mm than teaching at 300 or 400
 FRAMES_PER_VIEW = 3
 AXES = ("X", "Y", "Z")
 RUNS = (  # name, method, imperfect move, has a target
@@ -114,15 +118,15 @@ class _Centres:
     """The clip's centre in a view: identification (the tool) or the true projection."""
 
     def __init__(self, cell: _Cell, mount_cal: np.ndarray, *, source: str, noise_px: float,
-                 min_colour_score: float, rng: np.random.Generator) -> None:
+                 min_colour_score: float, teach_depth_mm: float,
+                 rng: np.random.Generator) -> None:
         self.cell, self.source, self.noise_px, self.rng = cell, source, noise_px, rng
         clip = cell.world.get("yellow_clip")
         self.top_z = float(clip.z + clip.height_mm)
         top = clip.table_matrix() @ np.array([0.0, 0.0, clip.height_mm, 1.0])
-        # Teach view: the camera straight above the clip at 400 mm (about the home
-        # view's height, mid-range for 250-600 mm), aimed with the calibrated mount;
-        # the operator's box is the clip's outline in that view.
-        t_cam = _camera_looking_at(top[:3], (0, 0, TEACH_DEPTH_MM), tilt_deg=0,
+        # Teach view: the camera straight above the clip, aimed with the calibrated
+        # mount; the operator's box is the clip's outline in that view.
+        t_cam = _camera_looking_at(top[:3], (0, 0, teach_depth_mm), tilt_deg=0,
                                    azimuth_deg=0, roll_deg=0)
         t_flange = t_cam @ invert(mount_cal)
         image = cell.shoot(t_flange)
@@ -214,7 +218,7 @@ def run_experiment(*, seed: int = 1, baseline_mm: float = 40.0, positions: int =
                    depths=(250.0, 600.0), move_error_mm: float = 0.8,
                    move_error_deg: float = 0.3, centres: str = "identify",
                    centre_noise_px: float = 0.2, min_colour_score: float = 120.0,
-                   calibration_views: int = 20) -> dict:
+                   teach_depth_mm: float = TEACH_DEPTH_MM, calibration_views: int = 20) -> dict:
     """Run the experiment; returns the JSON-ready report (see the module notes)."""
     from app.calibrate import sim_calibration
     from services.sim.render import Renderer
@@ -228,7 +232,8 @@ def run_experiment(*, seed: int = 1, baseline_mm: float = 40.0, positions: int =
                  truth_intr)
     rng = np.random.default_rng(seed + 99)
     finder = _Centres(cell, mount_cal, source=centres, noise_px=centre_noise_px,
-                      min_colour_score=min_colour_score, rng=rng)
+                      min_colour_score=min_colour_score, teach_depth_mm=teach_depth_mm,
+                      rng=rng)
     p_true_base = finder.truth_base
 
     rows = {name: [] for name, *_ in RUNS}
@@ -276,6 +281,7 @@ def run_experiment(*, seed: int = 1, baseline_mm: float = 40.0, positions: int =
         "calibration": calib.summary(), "baseline_mm": baseline_mm, "seed": seed,
         "depths_mm": list(depths), "centres": centres,
         "min_colour_score": min_colour_score if centres == "identify" else None,
+        "teach_depth_mm": teach_depth_mm if centres == "identify" else None,
         "centre_noise_px": centre_noise_px if centres == "truth" else None,
         "imperfect_move": {"extra_mm_along_camera_x": move_error_mm,
                            "rotation_deg": move_error_deg, "rotation_axis": "random per position"},
@@ -373,6 +379,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--min-colour", type=float, default=120.0,
                         help="the taught clip's minimum colour score, 0-255 (the yellow "
                              "clip scores about 170-200 on itself, the white clip about 60-70)")
+    parser.add_argument("--teach-depth", type=float, default=TEACH_DEPTH_MM,
+                        help="camera height above the clip for the teach view, mm")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
     parser.add_argument("--check", action="store_true",
                         help="exit with status 3 when a target is not met")
@@ -393,7 +401,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     rep = run_experiment(seed=args.seed, baseline_mm=baseline, positions=args.positions,
                          centres=args.centres, centre_noise_px=args.centre_noise,
-                         min_colour_score=args.min_colour,
+                         min_colour_score=args.min_colour, teach_depth_mm=args.teach_depth,
                          calibration_views=args.calibration_views)
     print(json.dumps(rep, indent=1) if args.json else format_report(rep))
     met = all(r["met"] for r in rep["runs"] if r["has_target"])
