@@ -66,7 +66,9 @@ class _Pyramid:
                 return None
             src = prev[: 2 * h, : 2 * w]
             if src.dtype != np.float32:
-                src = src.astype(np.float32)
+                buf = self.ws.get(("level0-f32",), src.shape)
+                np.copyto(buf, src)
+                src = buf
             dst = self.ws.get(("level", len(self.levels)), (h, w))
             cv2.resize(src, (w, h), dst=dst, interpolation=cv2.INTER_AREA)
             self.levels.append(dst)

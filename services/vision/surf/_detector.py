@@ -94,21 +94,19 @@ _KERN3 = np.ones((3, 3), np.uint8)
 
 
 def _detect_octave(img: np.ndarray, o: int, n_octave_layers: int, threshold: float,
-                   ws: _Workspace) -> _Points:
-    """Find, in one octave, the scale-space maxima of det (§3.4).
+                   ws: _Workspace) -> list:
+    """Find, in one octave, the scale-space maxima of det (§3.4) above the threshold.
 
-    3x3x3 non-maximum suppression (``cv2.dilate`` of the element-wise maximum of three
-    neighbouring layers), threshold on det, then the quadratic (Taylor) interpolation of
-    position and scale of Brown & Lowe (§3.4): offset = -H^-1 g from finite
-    differences; candidates whose offset exceeds ``_MAX_OFFSET`` sample steps in any
-    coordinate are dropped. Candidates lie where the next-larger filter fits inside the
-    image. The Laplacian sign (§4.3) is read from the same layer's Dxx + Dyy.
+    3x3x3 non-maximum suppression: ``cv2.dilate`` of the element-wise maximum of three
+    neighbouring layers, compared with the middle one. Candidates lie where the
+    next-larger filter fits inside the image. Returns, per candidate layer, the det
+    values of the 27-neighbourhood (float64 (3, 9, n)), the level positions, the layer
+    index and the Laplacian Dxx + Dyy (§4.3), for ``_interpolate``.
     """
     h, w = img.shape
-    g = 1 << o
     nl = n_octave_layers + 2
     if min(h, w) <= 2 * ((9 + 6 * 2) // 2 + 1):
-        return _Points.concat([])
+        return []
     dets, traces = [], []
     dxy = ws.get(("dxy", o), (h, w))
     padded = None
@@ -146,51 +144,65 @@ def _detect_octave(img: np.ndarray, o: int, n_octave_layers: int, threshold: flo
         nz = nz.reshape(-1, 2)
         xx = nz[:, 0].astype(np.int64) + margin
         yy = nz[:, 1].astype(np.int64) + margin
-        # 27-neighbourhood values, gathered by flat index
+        # 27-neighbourhood values, gathered by flat index (3 gathers of (9, n))
         base = yy * w + xx
-        v = np.empty((3, 3, 3, yy.size), np.float64)
+        offs = (np.arange(3)[:, None] - 1) * w + (np.arange(3)[None, :] - 1)
+        idx = base[None, :] + offs.reshape(9, 1)
+        v = np.empty((3, 9, yy.size), np.float64)
         for dl in range(3):
-            flat = dets[k - 1 + dl].ravel()
-            for dy in range(3):
-                for dx in range(3):
-                    v[dl, dy, dx] = flat[base + ((dy - 1) * w + (dx - 1))]
-        c0 = v[1, 1, 1]
-        gx = (v[1, 1, 2] - v[1, 1, 0]) * 0.5
-        gy = (v[1, 2, 1] - v[1, 0, 1]) * 0.5
-        gs = (v[2, 1, 1] - v[0, 1, 1]) * 0.5
-        hxx = v[1, 1, 2] + v[1, 1, 0] - 2 * c0
-        hyy = v[1, 2, 1] + v[1, 0, 1] - 2 * c0
-        hss = v[2, 1, 1] + v[0, 1, 1] - 2 * c0
-        hxy = (v[1, 2, 2] - v[1, 2, 0] - v[1, 0, 2] + v[1, 0, 0]) * 0.25
-        hxs = (v[2, 1, 2] - v[2, 1, 0] - v[0, 1, 2] + v[0, 1, 0]) * 0.25
-        hys = (v[2, 2, 1] - v[2, 0, 1] - v[0, 2, 1] + v[0, 0, 1]) * 0.25
-        # solve H d = -g (3x3, symmetric) by the adjugate, vectorised
-        c11 = hyy * hss - hys * hys
-        c12 = hxs * hys - hxy * hss
-        c13 = hxy * hys - hxs * hyy
-        c22 = hxx * hss - hxs * hxs
-        c23 = hxy * hxs - hxx * hys
-        c33 = hxx * hyy - hxy * hxy
-        dt = hxx * c11 + hxy * c12 + hxs * c13
-        good = np.abs(dt) > 1e-30
-        dt = np.where(good, dt, 1.0)
-        ox = -(c11 * gx + c12 * gy + c13 * gs) / dt
-        oy = -(c12 * gx + c22 * gy + c23 * gs) / dt
-        os_ = -(c13 * gx + c23 * gy + c33 * gs) / dt
-        good &= (np.abs(ox) <= _MAX_OFFSET) & (np.abs(oy) <= _MAX_OFFSET) & (np.abs(os_) <= _MAX_OFFSET)
-        if not good.any():
-            continue
-        xx, yy, ox, oy, os_, c0 = xx[good], yy[good], ox[good], oy[good], os_[good], c0[good]
-        fl = yy * w + xx
-        tr = traces[k][0].ravel()[fl] + traces[k][1].ravel()[fl]
-        n = xx.size
-        parts.append(_Points(
-            x=g * (xx + ox) + (g - 1) * 0.5,
-            y=g * (yy + oy) + (g - 1) * 0.5,
-            size=(9.0 + 6.0 * (k + os_)) * g,
-            angle=np.zeros(n),
-            response=c0,
-            octave=np.full(n, o, np.int64),
-            class_id=np.where(tr > 0, 1, -1).astype(np.int64),
-        ))
-    return _Points.concat(parts)
+            v[dl] = dets[k - 1 + dl].ravel()[idx]
+        tr = traces[k][0].ravel()[base] + traces[k][1].ravel()[base]
+        parts.append((v, xx, yy, np.full(xx.size, k, np.int64), tr))
+    return parts
+
+
+def _interpolate(cands: list[tuple[int, list]]) -> _Points:
+    """Quadratic (Taylor) interpolation of the maxima in x, y and scale (§3.4, after
+    Brown & Lowe 2002): offset = -H^-1 g from finite differences of det over the
+    3x3x3 neighbourhood, all candidates of all octaves at once; candidates whose
+    offset exceeds ``_MAX_OFFSET`` sample steps in any coordinate, or whose H is
+    singular, are dropped."""
+    parts = [(o, c) for o, cl in cands for c in cl]
+    if not parts:
+        return _Points.concat([])
+    v = np.concatenate([c[0] for _, c in parts], axis=2).reshape(3, 3, 3, -1)
+    xx = np.concatenate([c[1] for _, c in parts])
+    yy = np.concatenate([c[2] for _, c in parts])
+    kk = np.concatenate([c[3] for _, c in parts])
+    tr = np.concatenate([c[4] for _, c in parts])
+    oo = np.concatenate([np.full(c[1].size, o, np.int64) for o, c in parts])
+    c0 = v[1, 1, 1]
+    gx = (v[1, 1, 2] - v[1, 1, 0]) * 0.5
+    gy = (v[1, 2, 1] - v[1, 0, 1]) * 0.5
+    gs = (v[2, 1, 1] - v[0, 1, 1]) * 0.5
+    hxx = v[1, 1, 2] + v[1, 1, 0] - 2 * c0
+    hyy = v[1, 2, 1] + v[1, 0, 1] - 2 * c0
+    hss = v[2, 1, 1] + v[0, 1, 1] - 2 * c0
+    hxy = (v[1, 2, 2] - v[1, 2, 0] - v[1, 0, 2] + v[1, 0, 0]) * 0.25
+    hxs = (v[2, 1, 2] - v[2, 1, 0] - v[0, 1, 2] + v[0, 1, 0]) * 0.25
+    hys = (v[2, 2, 1] - v[2, 0, 1] - v[0, 2, 1] + v[0, 0, 1]) * 0.25
+    # solve H d = -g (3x3, symmetric) by the adjugate, vectorised
+    c11 = hyy * hss - hys * hys
+    c12 = hxs * hys - hxy * hss
+    c13 = hxy * hys - hxs * hyy
+    c22 = hxx * hss - hxs * hxs
+    c23 = hxy * hxs - hxx * hys
+    c33 = hxx * hyy - hxy * hxy
+    dt = hxx * c11 + hxy * c12 + hxs * c13
+    good = np.abs(dt) > 1e-30
+    dt = np.where(good, dt, 1.0)
+    ox = -(c11 * gx + c12 * gy + c13 * gs) / dt
+    oy = -(c12 * gx + c22 * gy + c23 * gs) / dt
+    os_ = -(c13 * gx + c23 * gy + c33 * gs) / dt
+    good &= (np.abs(ox) <= _MAX_OFFSET) & (np.abs(oy) <= _MAX_OFFSET) & (np.abs(os_) <= _MAX_OFFSET)
+    g = (1 << oo).astype(np.float64)
+    pts = _Points(
+        x=g * (xx + ox) + (g - 1) * 0.5,
+        y=g * (yy + oy) + (g - 1) * 0.5,
+        size=(9.0 + 6.0 * (kk + os_)) * g,
+        angle=np.zeros(xx.size),
+        response=c0,
+        octave=oo,
+        class_id=np.where(tr > 0, 1, -1).astype(np.int64),
+    )
+    return pts.take(good)

@@ -11,7 +11,7 @@ import numpy as np
 
 from ._common import _Points, _Pyramid, _Workspace
 from ._descriptor import _buckets, _describe, _HaarMaps
-from ._detector import _detect_octave
+from ._detector import _detect_octave, _interpolate
 from ._input import _as_gray, _check_mask
 
 # ----------------------------------------------------------------------------------
@@ -145,13 +145,13 @@ class Surf:
 
     # ----- internals ---------------------------------------------------------------
     def _detect_points(self, pyr: _Pyramid, mask: np.ndarray | None) -> _Points:
-        parts = []
+        cands = []
         for o in range(self._n_octaves):
             lev = pyr.level(o)
             if lev is None:
                 break
-            parts.append(_detect_octave(lev, o, self._n_layers, self._threshold, pyr.ws))
-        pts = _Points.concat(parts)
+            cands.append((o, _detect_octave(lev, o, self._n_layers, self._threshold, pyr.ws)))
+        pts = _interpolate(cands)
         if mask is not None and len(pts):
             h, w = mask.shape
             xi = np.clip(np.rint(pts.x).astype(np.int64), 0, w - 1)
