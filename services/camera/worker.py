@@ -8,6 +8,14 @@ frames, it never makes a queue grow. The view pulls with :meth:`CaptureWorker.la
 A source that fails or stops delivering is closed and re-opened with exponential
 back-off, each time reported on ``errored``; no exception leaves the loop.
 
+The worker's signals belong to a small QObject that stays in the thread that made the
+worker (the GUI thread), even when the worker is moved to its capture thread. PySide6
+(6.12) runs a plain callable slot (a lambda, a function, a method of a non-QObject such
+as pytest-qt's signal blockers) in the thread of the object that owns the signal, so a
+signal owned by the moved worker would run those slots in the capture thread, or never
+(its event loop is busy in the loop). Owned by the stay-behind object, every slot runs
+in the thread that made the worker.
+
 The app starts and stops it with :func:`start_capture` / :func:`stop_capture`.
 """
 
@@ -26,6 +34,16 @@ __all__ = ["CaptureWorker", "start_capture", "stop_capture"]
 _FIRST_BACKOFF_S = 0.2
 
 
+class _Signals(QtCore.QObject):
+    """The worker's signals, owned by an object that stays where the worker was made."""
+
+    frame_ready = QtCore.Signal(int)
+    opened = QtCore.Signal(str)
+    errored = QtCore.Signal(str)
+    fps_measured = QtCore.Signal(float)
+    finished = QtCore.Signal()
+
+
 class CaptureWorker(QtCore.QObject):
     """Reads frames from ``source`` until :meth:`stop`.
 
@@ -41,18 +59,13 @@ class CaptureWorker(QtCore.QObject):
     fps_window_s : float, keyword-only
         ``fps_measured`` is emitted once per window with the published rate.
 
-    Signals
+    Signals (emitted in the thread that made the worker)
     -------
     frame_ready(int seq)
         Once per newly published frame.
     opened(str description), errored(str message), fps_measured(float), finished()
     """
 
-    frame_ready = QtCore.Signal(int)
-    opened = QtCore.Signal(str)
-    errored = QtCore.Signal(str)
-    fps_measured = QtCore.Signal(float)
-    finished = QtCore.Signal()
 
     def __init__(self, source: FrameSource, *, max_fps: float | None = None,
                  reopen_max_s: float = 5.0, fps_window_s: float = 1.0,
@@ -71,6 +84,27 @@ class CaptureWorker(QtCore.QObject):
         self.frames_read = 0        # every frame the source gave
         self.frames_published = 0   # those that became latest()
         self.reopen_count = 0
+        self._signals = _Signals()  # no parent: it must not move with the worker
+
+    @property
+    def frame_ready(self) -> QtCore.SignalInstance:
+        return self._signals.frame_ready
+
+    @property
+    def opened(self) -> QtCore.SignalInstance:
+        return self._signals.opened
+
+    @property
+    def errored(self) -> QtCore.SignalInstance:
+        return self._signals.errored
+
+    @property
+    def fps_measured(self) -> QtCore.SignalInstance:
+        return self._signals.fps_measured
+
+    @property
+    def finished(self) -> QtCore.SignalInstance:
+        return self._signals.finished
 
     def latest(self) -> Frame | None:
         """The newest frame, or None before the first one. Safe from any thread."""

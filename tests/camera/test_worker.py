@@ -193,3 +193,16 @@ def test_stop_during_back_off_and_before_start(qtbot):
 def test_bad_spec_raises_at_once():
     with pytest.raises(CameraError, match="nowhere"):
         start_capture("/nowhere/at/all")
+
+
+def test_signals_reach_plain_callables_in_the_thread_that_made_the_worker(qtbot, capture,
+                                                                          image_folder):
+    # PySide6 runs a lambda in the emitting thread; the worker must emit in this one
+    here = threading.get_ident()
+    where = []
+    _, worker = capture(ImageFolderSource(image_folder, fps=50.0))
+    worker.opened.connect(lambda d: where.append(("opened", threading.get_ident())))
+    worker.frame_ready.connect(lambda s: where.append(("frame", threading.get_ident())))
+    qtbot.waitUntil(lambda: len(where) >= 4, timeout=3000)
+    assert where[0][0] == "opened"
+    assert {ident for _, ident in where} == {here}
