@@ -16,8 +16,10 @@ _ORI_WINDOW = _ORI_BINS // 6
 # _MAP_LO times finer than the wavelet, and the wavelet side is rounded to whole level
 # pixels (relative error <= 1 / (2*_MAP_LO)).
 _MAP_LO = 3.0
-# Interpolation of the response maps at the (rotated, sub-pixel) sample points.
+# Interpolation of the response maps at the (rotated, sub-pixel) sample points of the
+# descriptor, and at the (axis-aligned) sample points of the orientation vote.
 _INTERP = cv2.INTER_LINEAR
+_ORI_INTERP = cv2.INTER_LINEAR
 
 
 # ----------------------------------------------------------------------------------
@@ -93,7 +95,7 @@ def _grouped(keys: np.ndarray):
 
 
 def _sample(maps: _HaarMaps, o_arr, h_arr, kx, ky, s, offx, offy, rot=None, out=None,
-            tag=""):
+            tag="", interp=None):
     """Sample the Haar responses dx, dy for N keypoints at M offsets each.
 
     Parameters
@@ -120,6 +122,7 @@ def _sample(maps: _HaarMaps, o_arr, h_arr, kx, ky, s, offx, offy, rot=None, out=
     """
     n, mm = kx.shape[0], offx.shape[0]
     ws = maps.ws
+    interp = _INTERP if interp is None else interp
     if out is None:
         out = (ws.rows(tag + "dx", n, (mm,)), ws.rows(tag + "dy", n, (mm,)))
     dxo, dyo = out
@@ -148,14 +151,14 @@ def _sample(maps: _HaarMaps, o_arr, h_arr, kx, ky, s, offx, offy, rot=None, out=
             sl = slice(a, min(nb, a + 30000))
             if isinstance(idx, slice):
                 rows = slice(idx.start + sl.start, idx.start + sl.stop)
-                cv2.remap(dxm, mx[sl], my[sl], _INTERP, dst=dxo[rows],
+                cv2.remap(dxm, mx[sl], my[sl], interp, dst=dxo[rows],
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-                cv2.remap(dym, mx[sl], my[sl], _INTERP, dst=dyo[rows],
+                cv2.remap(dym, mx[sl], my[sl], interp, dst=dyo[rows],
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
             else:
-                dxo[idx[sl]] = cv2.remap(dxm, mx[sl], my[sl], _INTERP,
+                dxo[idx[sl]] = cv2.remap(dxm, mx[sl], my[sl], interp,
                                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-                dyo[idx[sl]] = cv2.remap(dym, mx[sl], my[sl], _INTERP,
+                dyo[idx[sl]] = cv2.remap(dym, mx[sl], my[sl], interp,
                                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     return dxo, dyo
 
@@ -192,7 +195,7 @@ def _orientation(maps: _HaarMaps, o: np.ndarray, hsz: np.ndarray, x: np.ndarray,
     if n == 0:
         return np.zeros(0)
     ws = maps.ws
-    dx, dy = _sample(maps, o, hsz, x, y, s, _ORI_X, _ORI_Y, tag="ori-")
+    dx, dy = _sample(maps, o, hsz, x, y, s, _ORI_X, _ORI_Y, tag="ori-", interp=_ORI_INTERP)
     dx *= _ORI_W
     dy *= _ORI_W
     ang = cv2.phase(dx, dy, angleInDegrees=True, angle=ws.rows("ori-ang", n, dx.shape[1:]))
