@@ -113,6 +113,7 @@ class Console(QtCore.QObject):
             self.log_pane.append("warning", p)
         from app.vision_wiring import attach_vision; self.vision = attach_vision(self)  # noqa: E702, I001
         from app.pick_wiring import attach_pick; self.pick = attach_pick(self)  # noqa: E702, I001
+        from app.calibration_wiring import attach_calibration; self.calibration = attach_calibration(self)  # noqa: E702, I001, E501
 
     # --- start and stop -----------------------------------------------------------------
     def start(self) -> None:
@@ -151,6 +152,7 @@ class Console(QtCore.QObject):
         from services.camera.worker import stop_capture
 
         self._frame_timer.stop()
+        self.calibration.shutdown()
         self.pick.shutdown()
         self.vision.shutdown()
         if self._capture is not None:
