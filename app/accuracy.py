@@ -119,8 +119,10 @@ class _Centres:
 
     def __init__(self, cell: _Cell, mount_cal: np.ndarray, *, source: str, noise_px: float,
                  min_colour_score: float, teach_depth_mm: float,
-                 rng: np.random.Generator) -> None:
+                 rng: np.random.Generator, refine: bool = True) -> None:
         self.cell, self.source, self.noise_px, self.rng = cell, source, noise_px, rng
+        self.refine = refine
+        self.refined = self.unrefined = 0
         clip = cell.world.get("yellow_clip")
         self.top_z = float(clip.z + clip.height_mm)
         top = clip.table_matrix() @ np.array([0.0, 0.0, clip.height_mm, 1.0])
@@ -151,6 +153,7 @@ class _Centres:
             model = teach(image, self.roi, name="yellow_clip", detector=detector,
                           thresholds=Thresholds(min_colour_score=min_colour_score))
             self.identifier = Identifier([model], detector=detector)
+            self.model = model
 
     def true_pixel(self, t_base_flange: np.ndarray) -> np.ndarray:
         """Where the truth point projects in the view (simulation only), px."""
@@ -167,12 +170,21 @@ class _Centres:
             return self.true_pixel(t_base_flange) + self.rng.normal(0.0, self.noise_px, 2)
         # As an operator would: a fresh frame when the first is not identified.
         for _ in range(FRAMES_PER_VIEW):
-            found = [d for d in self.identifier.identify(self.cell.shoot(t_base_flange)).detections
+            frame = self.cell.shoot(t_base_flange)
+            found = [d for d in self.identifier.identify(frame).detections
                      if d.reason is None and d.model_name == "yellow_clip"]
             if found:
                 # Several candidates can pass (the white clip shares the print): the
                 # best colour match is the yellow clip.
-                return np.asarray(max(found, key=lambda d: d.colour_score).centre, dtype=float)
+                best = max(found, key=lambda d: d.colour_score)
+                if self.refine:
+                    from services.vision.refine import refine_detection
+
+                    res = refine_detection(frame, self.model.crop, best)
+                    self.refined += res.refined
+                    self.unrefined += not res.refined
+                    best = res.detection
+                return np.asarray(best.centre, dtype=float)
         return None
 
 
@@ -218,7 +230,8 @@ def run_experiment(*, seed: int = 1, baseline_mm: float = 40.0, positions: int =
                    depths=(250.0, 600.0), move_error_mm: float = 0.8,
                    move_error_deg: float = 0.3, centres: str = "identify",
                    centre_noise_px: float = 0.2, min_colour_score: float = 120.0,
-                   teach_depth_mm: float = TEACH_DEPTH_MM, calibration_views: int = 20) -> dict:
+                   teach_depth_mm: float = TEACH_DEPTH_MM, calibration_views: int = 20,
+                   refine: bool = True) -> dict:
     """Run the experiment; returns the JSON-ready report (see the module notes)."""
     from app.calibrate import sim_calibration
     from services.sim.render import Renderer
@@ -233,7 +246,7 @@ def run_experiment(*, seed: int = 1, baseline_mm: float = 40.0, positions: int =
     rng = np.random.default_rng(seed + 99)
     finder = _Centres(cell, mount_cal, source=centres, noise_px=centre_noise_px,
                       min_colour_score=min_colour_score, teach_depth_mm=teach_depth_mm,
-                      rng=rng)
+                      rng=rng, refine=refine)
     p_true_base = finder.truth_base
 
     rows = {name: [] for name, *_ in RUNS}
@@ -279,7 +292,8 @@ def run_experiment(*, seed: int = 1, baseline_mm: float = 40.0, positions: int =
             rows[name].append(row)
     return {
         "calibration": calib.summary(), "baseline_mm": baseline_mm, "seed": seed,
-        "depths_mm": list(depths), "centres": centres,
+        "depths_mm": list(depths), "centres": centres, "ecc_refine": bool(refine and centres == "identify"),
+        "ecc_refined_views": [finder.refined, finder.unrefined],
         "min_colour_score": min_colour_score if centres == "identify" else None,
         "teach_depth_mm": teach_depth_mm if centres == "identify" else None,
         "centre_noise_px": centre_noise_px if centres == "truth" else None,
@@ -382,6 +396,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--teach-depth", type=float, default=TEACH_DEPTH_MM,
                         help="camera height above the clip for the teach view, mm")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
+    parser.add_argument("--no-refine", dest="refine", action="store_false",
+                        help="use identification's centres as they are, without the ECC "
+                             "sub-pixel alignment of the model crop")
     parser.add_argument("--check", action="store_true",
                         help="exit with status 3 when a target is not met")
 
@@ -402,7 +419,7 @@ def run(args: argparse.Namespace) -> int:
     rep = run_experiment(seed=args.seed, baseline_mm=baseline, positions=args.positions,
                          centres=args.centres, centre_noise_px=args.centre_noise,
                          min_colour_score=args.min_colour, teach_depth_mm=args.teach_depth,
-                         calibration_views=args.calibration_views)
+                         calibration_views=args.calibration_views, refine=args.refine)
     print(json.dumps(rep, indent=1) if args.json else format_report(rep))
     met = all(r["met"] for r in rep["runs"] if r["has_target"])
     return 3 if (args.check and not met) else 0

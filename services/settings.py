@@ -93,8 +93,10 @@ class VisionSettings:
                       maximum=0.99)
     min_inliers: int = _f(12, "", "Default minimum RANSAC inliers for a new model", minimum=4,
                           maximum=1000)
-    min_colour_score: float = _f(60.0, "0-255", "Default minimum mean back projection inside "
-                                 "the outline for a new model", minimum=0.0, maximum=255.0)
+    min_colour_score: float = _f(120.0, "0-255", "Default minimum mean back projection inside "
+                                 "the outline for a new model (an object scores about 170-200 "
+                                 "on its own model; the paper's white clip about 60-100 on the "
+                                 "yellow clip's)", minimum=0.0, maximum=255.0)
     library_dir: str = _f("", "", "Model library folder (empty: the user data directory)")
 
 

@@ -58,6 +58,7 @@ from services.pick.results import (
 )
 from services.robot.safety import UnsafeTarget
 from services.settings import Settings
+from services.vision.refine import refine_detection
 from services.vision.stereo import DegenerateGeometry, locate_binocular, triangulate
 
 __all__ = ["PickSequence", "PICK_STEPS", "MEASURE_STEPS", "DEFAULT_SETTLE_S"]
@@ -412,6 +413,7 @@ class PickSequence(QtCore.QObject):
                 return
             self._vision_wait = None
             self._crop_shape = model.crop.shape
+            self._crop = model.crop
             then(result, result.identification.for_model(name))
         self._vision_wait = on_result
 
@@ -419,6 +421,18 @@ class PickSequence(QtCore.QObject):
     def _on_vision(self, result) -> None:
         if self._vision_wait is not None and self._running:
             self._vision_wait(result)
+
+    def _refined(self, result, det):
+        """The detection with its centre refined by ECC alignment (services.vision.refine).
+
+        About 2 ms for one object, twice a cycle, so it runs here rather than being
+        sent back to the vision worker. A refinement that fails keeps SURF's centre.
+        """
+        res = refine_detection(result.frame.image, self._crop, det)
+        if not res.refined:
+            self.log.emit("warning", f"pick: ECC refinement of {det.model_name!r} did not "
+                          f"converge; SURF's centre kept")
+        return res.detection
 
     def _view_record(self, pose: Pose, result, det, t_ref: float, n: int) -> ViewRecord:
         return ViewRecord(pose, int(result.frame.seq), float(result.frame.timestamp - t_ref),
@@ -468,7 +482,7 @@ class PickSequence(QtCore.QObject):
             if not ok:
                 self._fail(self._not_found(self._model_name, dets, "view 1"))
                 return
-            det = max(ok, key=lambda d: (d.inliers, d.colour_score or 0.0))
+            det = self._refined(result, max(ok, key=lambda d: (d.inliers, d.colour_score or 0.0)))
             self._det1 = det
             self._view1 = self._view_record(self._pose1, result, det, self._t_settled, len(ok))
             self.view_identified.emit("view 1", self._view1)
@@ -509,6 +523,7 @@ class PickSequence(QtCore.QObject):
             except PlanError as exc:
                 self._fail(str(exc))
                 return
+            det = self._refined(result, det)
             self._view2 = self._view_record(self._pose2, result, det, t_ref, len(ok))
             self.view_identified.emit("view 2", self._view2)
             self._advance(f"centre ({det.centre[0]:.1f}, {det.centre[1]:.1f}) px, {det.detail}; "

@@ -165,7 +165,7 @@ class Thresholds:
     """Per-model acceptance thresholds (defaults: ``settings.vision``)."""
 
     min_inliers: int = 12
-    min_colour_score: float = 60.0
+    min_colour_score: float = 120.0
     ratio: float = 0.75
 
     def __post_init__(self) -> None:

@@ -70,7 +70,7 @@ def test_default_library_and_settings_thresholds(images, capsys):
                  "--detector", "sift", "--force-n", "3.5"]) == 0
     meta = json.loads((paths.library_dir() / "y" / "model.json").read_text())
     assert meta["grip_force_n"] == 3.5
-    assert meta["thresholds"] == {"min_inliers": 12, "min_colour_score": 60.0, "ratio": 0.75}
+    assert meta["thresholds"] == {"min_inliers": 12, "min_colour_score": 120.0, "ratio": 0.75}
 
 
 def test_reteach_needs_replace(images, tmp_path, capsys):
