@@ -119,7 +119,7 @@ class CalibrationController(QtCore.QObject):
         self._compute: JobThread | None = None
         self._corners: list[np.ndarray] = []
         self._size: tuple[int, int] | None = None
-        self._last = None  # (Frame, CornerResult) of the newest preview
+        self.last_preview = None  # (Frame, CornerResult) of the newest preview
         self._last_seq = -1
         self._shut = False
         self._timer = QtCore.QTimer(self)
@@ -234,7 +234,7 @@ class CalibrationController(QtCore.QObject):
     def _on_preview(self, frame, res: CornerResult) -> None:
         if self.wizard is None or self.run is not None:
             return
-        self._last = (frame, res)
+        self.last_preview = (frame, res)
         self.wizard.camera_page.show_preview(frame.image, res)
         self.wizard.hand_eye_page.show_view(frame.image, res)
 
@@ -265,11 +265,11 @@ class CalibrationController(QtCore.QObject):
     def capture(self) -> bool:
         """Keep the newest previewed view if its corners were found (Capture view)."""
         page = self.wizard.camera_page if self.wizard else None
-        if self._last is None or not self._last[1].found:
+        if self.last_preview is None or not self.last_preview[1].found:
             if page:
                 page.show_message("warning", "no board corners in the newest view")
             return False
-        frame, res = self._last
+        frame, res = self.last_preview
         age = time.monotonic() - frame.timestamp
         if age > 1.5:
             page.show_message("warning", f"the previewed view is {age:.1f} s old; wait for "
