@@ -248,9 +248,26 @@ def start_capture(source: FrameSource | str, *, max_fps: float | None = None,
     return thread, worker
 
 
+# Threads whose stop_capture wait ran out: kept referenced until they really finish, so
+# Python never destroys a running QThread (Qt aborts the process when that happens).
+_STILL_STOPPING: set[tuple[QtCore.QThread, CaptureWorker]] = set()
+
+
 def stop_capture(thread: QtCore.QThread, worker: CaptureWorker, *,
-                 timeout_s: float = 3.0) -> bool:
-    """Stop the worker and wait for its thread; True when the thread has ended."""
+                 timeout_s: float = 6.0) -> bool:
+    """Stop the worker and wait for its thread; True when the thread has ended.
+
+    The loop notices the stop request between reads, within a frame period, a back-off
+    wait being cut short. A read or an open blocked inside FFmpeg cannot be cut short:
+    it ends at the stream's ``read_timeout_s`` (1 s) or ``open_timeout_s`` (3 s), which the
+    default ``timeout_s`` covers. If the wait still runs out, the pair is kept alive
+    until the thread finishes and False is returned.
+    """
     worker.stop()
     thread.quit()
-    return bool(thread.wait(max(1, int(timeout_s * 1000))))
+    if thread.wait(max(1, int(timeout_s * 1000))):
+        return True
+    pair = (thread, worker)
+    _STILL_STOPPING.add(pair)
+    thread.finished.connect(lambda: _STILL_STOPPING.discard(pair))
+    return False

@@ -206,3 +206,25 @@ def test_signals_reach_plain_callables_in_the_thread_that_made_the_worker(qtbot,
     qtbot.waitUntil(lambda: len(where) >= 4, timeout=3000)
     assert where[0][0] == "opened"
     assert {ident for _, ident in where} == {here}
+
+
+def test_stop_while_ffmpeg_waits_on_a_silent_server(qtbot):
+    import socket
+
+    from services.camera.sources import StreamSource
+
+    with socket.socket() as silent:  # listens (the kernel accepts), never says a word
+        silent.bind(("127.0.0.1", 0))
+        silent.listen(4)
+        url = f"http://127.0.0.1:{silent.getsockname()[1]}/stream.mjpg"
+        thread, worker = start_capture(StreamSource(url, open_timeout_s=0.5))
+        errors = []
+        worker.errored.connect(errors.append)
+        try:
+            qtbot.waitUntil(lambda: bool(errors), timeout=5000)
+            assert f"stream {url} did not open: no answer within 0.5 s" in errors[0]
+            qtbot.wait(300)  # 0.2 s back-off, then the second open blocks for 0.5 s
+        finally:
+            t0 = time.monotonic()
+            assert stop_capture(thread, worker)  # the blocked open ends at its timeout
+            print(f"\nstop with FFmpeg blocked in open took {1000 * (time.monotonic() - t0):.0f} ms")
