@@ -5,11 +5,12 @@ every ``MOVEL`` before a byte is written; a refused target is never sent.
 
 >>> check_target((450, 0, 400, 180, 0, 0), 100.0, workspace_min=(150, -400, 40),
 ...              workspace_max=(750, 400, 700), max_speed=250.0)
->>> check_target((450, 0, 10, 180, 0, 0), 100.0, workspace_min=(150, -400, 40),
-...              workspace_max=(750, 400, 700), max_speed=250.0)
-Traceback (most recent call last):
-...
-services.robot.safety.UnsafeTarget: target z = 10.000 mm is outside the workspace [40.000, 700.000] mm
+>>> try:
+...     check_target((450, 0, 10, 180, 0, 0), 100.0, workspace_min=(150, -400, 40),
+...                  workspace_max=(750, 400, 700), max_speed=250.0)
+... except UnsafeTarget as exc:
+...     print(exc)
+target z = 10.000 mm is outside the workspace [40.000, 700.000] mm
 """
 
 from __future__ import annotations
