@@ -136,7 +136,7 @@ def make_detector(name: str, **params: Any):
             return cv2.ORB_create(**kw)
         akaze = getattr(cv2, "AKAZE_create", None) or cv2.xfeatures2d.AKAZE_create
         return akaze(**kw)
-    except (TypeError, cv2.error) as exc:
+    except (TypeError, ValueError, cv2.error) as exc:  # Surf raises ValueError on bad values
         raise DetectorError(f"{key} does not accept parameters {kw!r}: {exc}") from None
 
 
