@@ -19,9 +19,9 @@ from PySide6 import QtCore
 
 from app.calibration_plan import STAY, PlanView
 from services.geometry import matrix_to_pose, pose_to_matrix
-from services.vision.calibration import CalibrationError
+from services.vision.calibration import CalibrationError, CornerResult
 
-__all__ = ["JobThread", "ViewPlanRun"]
+__all__ = ["JobThread", "ViewPlanRun", "same_view"]
 
 # ------------------------------------------------------------------ worker and sequencing
 
@@ -91,9 +91,10 @@ class ViewPlanRun(QtCore.QObject):
     """Moves the robot through a plan's poses, stage by stage, and measures each view.
 
     At each pose: motion done, ``settle_s``, ``get_pose()`` (the reached pose is what
-    counts), then the first frame captured after that reply is measured in the compute
-    thread. A pose the link or the controller refuses (unsafe, unreachable) is skipped;
-    any other failure, a STOP or :meth:`cancel` ends the run.
+    counts), then frames captured after that reply are measured in the compute thread
+    until two successive ones agree within ``steady_px`` (at most ``max_tries`` more;
+    else the view is skipped). A pose the link or the controller refuses (unsafe,
+    unreachable) is skipped; any other failure, a STOP or :meth:`cancel` ends the run.
 
     Signals
     -------
@@ -108,15 +109,18 @@ class ViewPlanRun(QtCore.QObject):
 
     def __init__(self, robot, latest, compute: JobThread, plan, *, speed_mm_s: float,
                  home_pose=None, settle_s: float = 0.25, frame_timeout_s: float = 3.0,
+                 steady_px: float = 0.5, max_tries: int = 5,
                  parent: QtCore.QObject | None = None) -> None:
         super().__init__(parent)
         self.robot, self.latest, self.compute, self.plan = robot, latest, compute, plan
         self.speed_mm_s, self.home_pose = float(speed_mm_s), home_pose
         self.settle_s, self.frame_timeout_s = float(settle_s), float(frame_timeout_s)
+        self.steady_px, self.max_tries = float(steady_px), int(max_tries)
         self.views: list[PlanView] = []
         self.running = False
         self.visited = 0
         self.skipped: list[str] = []
+        self.unsteady_frames = 0  # frames that disagreed with the one before (diagnostics)
         self.duration_s = 0.0
         self._token = 0
         self._queue: list = []
@@ -124,6 +128,9 @@ class ViewPlanRun(QtCore.QObject):
         self._t0 = 0.0
         self._frame_after = 0.0
         self._reached: np.ndarray | None = None
+        self._previous: tuple[int, CornerResult] | None = None
+        self._tries = 0
+        self._wait_t0 = 0.0
         self._frame_timer = QtCore.QTimer(self)
         self._frame_timer.setInterval(15)
         self._frame_timer.timeout.connect(self._poll_frame)
@@ -140,7 +147,7 @@ class ViewPlanRun(QtCore.QObject):
     # --- start and stop -----------------------------------------------------------------
     def start(self) -> None:
         self.running, self._token, self._t0 = True, self._token + 1, time.monotonic()
-        self.views, self.visited, self.skipped = [], 0, []
+        self.views, self.visited, self.skipped, self.unsteady_frames = [], 0, [], 0
         if self.home_pose is not None:
             self._report("going home first")
             self._move(pose_to_matrix(self.home_pose), self._request_stage)
@@ -224,23 +231,51 @@ class ViewPlanRun(QtCore.QObject):
     def _on_pose(self, pose) -> None:
         self._reached = pose_to_matrix(pose)
         self._frame_after = time.monotonic()
+        self._previous, self._tries = None, 0
+        self._wait_frame()
+
+    def _wait_frame(self) -> None:
+        self._wait_t0 = time.monotonic()
         self._frame_timer.start()
 
     def _poll_frame(self) -> None:
         frame = self.latest()
-        if frame is not None and frame.timestamp > self._frame_after:
+        if frame is not None and frame.timestamp > self._frame_after and (
+                self._previous is None or frame.seq > self._previous[0]):
             self._frame_timer.stop()
             self.compute.submit(functools.partial(self.plan.measure, frame.image, self._reached),
-                                self._guard(lambda r: self._on_measured(frame.image, r)),
+                                self._guard(lambda r: self._on_measured(frame, r)),
                                 self._guard(self._fail))
-        elif time.monotonic() - self._frame_after > self.frame_timeout_s:
+        elif time.monotonic() - self._wait_t0 > self.frame_timeout_s:
             self._frame_timer.stop()
             self._fail(f"no camera frame within {self.frame_timeout_s:g} s after the robot "
                        "stopped")
 
-    def _on_measured(self, image: np.ndarray, measured) -> None:
+    def _on_measured(self, frame, measured) -> None:
+        # A frame's timestamp is when it was read, not when it was exposed: a stream that
+        # fell behind can hand over a frame from during the motion. Only a view that two
+        # successive frames agree on is kept.
         res, view = measured
+        previous, self._previous = self._previous, (frame.seq, res)
+        if previous is None or not same_view(previous[1], res, tol_px=self.steady_px):
+            self._tries += 1
+            self.unsteady_frames += previous is not None
+            if self._tries <= self.max_tries:
+                self._wait_frame()
+                return
+            self.skipped.append(f"view {self.visited}: the image did not hold still over "
+                                f"{self.max_tries + 1} frames")
+            view = None
         if view is not None:
             self.views.append(view)
-        self.view_measured.emit(image, res, view)
+        self.view_measured.emit(frame.image, res, view)
         self._visit_next()
+
+
+def same_view(a: CornerResult, b: CornerResult, *, tol_px: float) -> bool:
+    """Whether two detections show the board at the same place (within ``tol_px`` RMS),
+    or both show none."""
+    if not (a.found and b.found):
+        return not a.found and not b.found
+    d = np.asarray(a.corners, dtype=float) - np.asarray(b.corners, dtype=float)
+    return bool(np.sqrt(np.mean(np.sum(d ** 2, axis=1))) <= tol_px)

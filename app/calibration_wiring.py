@@ -25,7 +25,7 @@ import numpy as np
 from PySide6 import QtCore, QtGui
 
 from app.calibration_plan import CameraViewsPlan, HandEyePlan
-from app.calibration_run import JobThread, ViewPlanRun
+from app.calibration_run import JobThread, ViewPlanRun, same_view
 from services import paths
 from services.geometry import CameraIntrinsics
 from services.pick.cell_calibration import CalibrationMissing, load_cell_calibration
@@ -46,6 +46,7 @@ from widgets.calibration_wizard import CalibrationWizard
 __all__ = ["CalibrationController", "attach_calibration", "coverage_hint"]
 
 _DUPLICATE_PX = 8.0  # a view whose corners moved less than this on average is a repeat
+_STEADY_PX = 1.0  # a preview this close (RMS) to the one before is held still
 
 
 # ------------------------------------------------------------------------ controller
@@ -120,6 +121,7 @@ class CalibrationController(QtCore.QObject):
         self._corners: list[np.ndarray] = []
         self._size: tuple[int, int] | None = None
         self.last_preview = None  # (Frame, CornerResult) of the newest preview
+        self.preview_steady = False  # it agrees with the one before
         self._last_seq = -1
         self._shut = False
         self._timer = QtCore.QTimer(self)
@@ -234,8 +236,11 @@ class CalibrationController(QtCore.QObject):
     def _on_preview(self, frame, res: CornerResult) -> None:
         if self.wizard is None or self.run is not None:
             return
+        previous = self.last_preview
+        self.preview_steady = previous is not None and same_view(previous[1], res,
+                                                                 tol_px=_STEADY_PX)
         self.last_preview = (frame, res)
-        self.wizard.camera_page.show_preview(frame.image, res)
+        self.wizard.camera_page.show_preview(frame.image, res, steady=self.preview_steady)
         self.wizard.hand_eye_page.show_view(frame.image, res)
 
     # --- camera page --------------------------------------------------------------------
@@ -270,6 +275,9 @@ class CalibrationController(QtCore.QObject):
                 page.show_message("warning", "no board corners in the newest view")
             return False
         frame, res = self.last_preview
+        if not self.preview_steady:
+            page.show_message("warning", "the board is moving in the image: hold still")
+            return False
         age = time.monotonic() - frame.timestamp
         if age > 1.5:
             page.show_message("warning", f"the previewed view is {age:.1f} s old; wait for "
@@ -382,8 +390,10 @@ class CalibrationController(QtCore.QObject):
             self.log("warning" if "cancel" in error or "closed" in error else "error",
                      f"{run.plan.name} ended after {run.duration_s:.1f} s: {error}")
         else:
+            unsteady = (f"; {run.unsteady_frames} frames disagreed with the one before and "
+                        "were not used" if run.unsteady_frames else "")
             self.log("info", f"{run.plan.name} done in {run.duration_s:.1f} s: {run.visited} "
-                     f"poses, {len(run.views)} views with the board{skipped}")
+                     f"poses, {len(run.views)} views with the board{skipped}{unsteady}")
 
     @QtCore.Slot()
     def run_camera_plan(self) -> ViewPlanRun | None:

@@ -255,12 +255,20 @@ class CameraPage(QtWidgets.QWizardPage):
     def set_setup_note(self, text: str) -> None:
         self.setup_note.setText(text)
 
-    def show_preview(self, image_bgr: np.ndarray, res: CornerResult) -> None:
-        """The newest frame with its corners (or the reason none were found)."""
+    def show_preview(self, image_bgr: np.ndarray, res: CornerResult, *,
+                     steady: bool = True) -> None:
+        """The newest frame with its corners (or the reason none were found).
+
+        Capture is offered only for a board that is found and ``steady`` (it did not
+        move since the previous preview).
+        """
         self.preview.show_view(image_bgr, res.corners if res.found else None)
-        self._found = bool(res.found)
-        if res.found:
+        self._found = bool(res.found and steady)
+        if res.found and steady:
             _set_level(self.detect_status, "ok", f"board found: {res.message}")
+        elif res.found:
+            _set_level(self.detect_status, "warning",
+                       f"board found ({res.message}) but moving: hold still to capture")
         else:
             _set_level(self.detect_status, "warning", res.message or "no board in view")
         self._update_buttons()

@@ -15,8 +15,14 @@ from app.calibration_plan import (
     orbit_views,
     ring_views,
 )
+from app.calibration_run import same_view
 from services.geometry import invert, pose_to_matrix
-from services.vision.calibration import BoardSpec, CalibrationError, calibrate_camera
+from services.vision.calibration import (
+    BoardSpec,
+    CalibrationError,
+    CornerResult,
+    calibrate_camera,
+)
 
 LO, HI = (150.0, -400.0, 40.0), (750.0, 400.0, 700.0)
 BOARD = BoardSpec(9, 6, 25.0)
@@ -118,3 +124,13 @@ def test_ring_aims_the_camera_at_the_board_centre(cell):
         c = invert(t @ mount) @ centre  # the centre in the camera frame
         assert np.hypot(c[0], c[1]) < 1e-6 * c[2] + 1e-6
         assert 0.85 * 520 < c[2] < 1.15 * 520
+
+
+def test_same_view_tells_a_still_board_from_a_moving_one():
+    c = np.random.default_rng(0).uniform(0, 400, (54, 2)).astype(np.float32)
+    a = CornerResult(True, c, (640, 480), True)
+    none = CornerResult(False, None, (640, 480))
+    assert same_view(a, CornerResult(True, c + 0.2, (640, 480), True), tol_px=0.5)
+    assert not same_view(a, CornerResult(True, c + 1.0, (640, 480), True), tol_px=0.5)
+    assert same_view(none, none, tol_px=0.5)
+    assert not same_view(a, none, tol_px=0.5) and not same_view(none, a, tol_px=0.5)

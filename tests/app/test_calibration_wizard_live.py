@@ -86,7 +86,7 @@ def test_camera_page_by_hand_then_hand_eye_plan(qtbot, console, sim_cell):
         t_done = _move(qtbot, console, _view_pose(*view))
         qtbot.waitUntil(lambda t=t_done: cal.last_preview is not None
                         and cal.last_preview[0].timestamp > t + 0.2
-                        and cal.last_preview[1].found, timeout=5000)
+                        and cal.last_preview[1].found and cal.preview_steady, timeout=5000)
         assert page.capture_button.isEnabled()
         qtbot.mouseClick(page.capture_button, LEFT)
         assert page.views == k + 1, page.message.text()

@@ -52,6 +52,9 @@ def test_capture_only_when_corners_are_found(qtbot, wizard, board_view):
     assert "no 9 x 6 chessboard" in page.detect_status.text()
     assert page.preview.corners_shown == 0
 
+    page.show_preview(image, res, steady=False)  # moved since the previous preview
+    assert not page.capture_button.isEnabled()
+    assert "hold still" in page.detect_status.text()
     page.show_preview(image, res)
     assert page.capture_button.isEnabled()
     assert page.preview.corners_shown == 54
