@@ -89,11 +89,11 @@ class HeadlessCell:
         for link in (self.robot, self.gripper):
             link.log.connect(self._on_log)
         self.capture = start_capture(sim.camera_url, max_fps=settings.camera.max_fps)
-        self.capture[1].errored.connect(lambda m: self._on_log("error", f"camera: {m}"))
+        self.capture[1].errored.connect(self._on_camera_error)
         self.vision = start_vision(self.capture[1].latest,
                                    detector=detector_from_settings(settings.vision),
                                    models=models)
-        self.vision[1].errored.connect(lambda m: self._on_log("error", f"vision: {m}"))
+        self.vision[1].errored.connect(self._on_vision_error)
         self.sequence = PickSequence(self.robot, self.gripper, self.vision[1], settings=settings,
                                      calibration=calibration)
         self.sequence.log.connect(self._on_log)
@@ -104,6 +104,14 @@ class HeadlessCell:
     def _on_log(self, level: str, message: str) -> None:
         self.messages.append((level, message))
         self._log(level, message)
+
+    # These may run in the capture or vision thread (this class is no QObject); they
+    # only append to a list and print, which is safe there.
+    def _on_camera_error(self, message: str) -> None:
+        self._on_log("error", f"camera: {message}")
+
+    def _on_vision_error(self, message: str) -> None:
+        self._on_log("error", f"vision: {message}")
 
     def wait_ready(self, timeout_s: float = 15.0) -> None:
         """Until both links are up and frames arrive; raises RuntimeError if not."""

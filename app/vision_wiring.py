@@ -113,7 +113,9 @@ class VisionController(QtCore.QObject):
         # [vision worker] on the console's newest frame
         self.thread, self.worker = start_vision(console.latest, detector=self.detector)
         self.worker.identified.connect(self._on_result)
-        self.worker.errored.connect(lambda m: console.log_pane.append("error", f"vision: {m}"))
+        # a bound method of this GUI-thread QObject, not a lambda: PySide runs a plain
+        # callable connected to a worker's signal in the worker's thread
+        self.worker.errored.connect(self._on_vision_error)
         self.worker.rate_changed.connect(self._on_rate)
 
         # [teaching] pane drag -> dialog -> library -> worker
@@ -208,6 +210,10 @@ class VisionController(QtCore.QObject):
         self.rate_label.setText(f"vision: {self.worker.rate_hz:.1f} Hz · "
                                 f"{result.elapsed_ms:.0f} ms")
         self.detections.emit(result)
+
+    @QtCore.Slot(str)
+    def _on_vision_error(self, message: str) -> None:
+        self.console.log_pane.append("error", f"vision: {message}")
 
     def _on_rate(self, hz: float) -> None:
         last = self.latest_result.elapsed_ms if self.latest_result is not None else 0.0
