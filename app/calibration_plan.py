@@ -192,20 +192,26 @@ class PlanView:
 
 
 class CameraViewsPlan:
-    """Robot views for the camera page: start, a probe back-off, then orbits.
+    """Robot views for the camera page: start, a probe back-off, orbits, then pans.
 
     No intrinsics are known: the board's distance comes from how much its image
     shrinks when the flange backs off ``probe_mm`` (``d0 = probe * s1 / (s0 - s1)``
-    for corner spacings ``s0``, ``s1``). Methods run in the compute thread.
+    for corner spacings ``s0``, ``s1``), and a focal length good enough for aiming
+    from the corner spacing at that distance (``s0 * d0 / square_mm``). The orbits keep
+    the board in the middle and tilt it; four pans of the wrist (turns about the
+    flange's x and y axes together) move it towards the image's corners, where the
+    distortion is strongest. Methods run in the compute thread.
     """
 
     name = "robot views"
 
     def __init__(self, board: BoardSpec, *, orbits: int, lo, hi, probe_mm: float = 60.0,
-                 tilt_deg: float = 14.0, roll_deg: float = 20.0, fill: float = 0.5) -> None:
+                 tilt_deg: float = 14.0, roll_deg: float = 20.0, fill: float = 0.5,
+                 pan_fraction: float = 0.2) -> None:
         self.board, self.orbits, self.lo, self.hi = board, int(orbits), lo, hi
         self.probe_mm, self.tilt_deg, self.roll_deg, self.fill = probe_mm, tilt_deg, roll_deg, fill
-        self.expected_views = 3 + self.orbits
+        self.pan_fraction = pan_fraction
+        self.expected_views = 3 + self.orbits + 4
         self._stage = 0
 
     def measure(self, image: np.ndarray, T_base_flange: np.ndarray):
@@ -236,8 +242,15 @@ class CameraViewsPlan:
             target = d0 * _extent(first.corners, first.image_size) / self.fill
             lift = back_off(first.T_base_flange, target - d0, lo=self.lo, hi=self.hi)
             reached = d0 + float(np.linalg.norm(lift[:3, 3] - first.T_base_flange[:3, 3]))
+            # turning by atan(shift / f) moves the image by ``shift`` px
+            focal_px = s0 * d0 / self.board.square_mm
+            pan = math.degrees(math.atan(self.pan_fraction * min(first.image_size) / focal_px))
+            pans = [t for t in (lift @ _about(np.r_[1.0, 0.0, 0.0], a, np.zeros(3))
+                                @ _about(np.r_[0.0, 1.0, 0.0], b, np.zeros(3))
+                                for a, b in ((pan, pan), (-pan, pan), (-pan, -pan), (pan, -pan)))
+                    if inside(t, self.lo, self.hi)]
             return [lift] + orbit_views(lift, reached, self.orbits, tilt_deg=self.tilt_deg,
-                                        roll_deg=self.roll_deg, lo=self.lo, hi=self.hi)
+                                        roll_deg=self.roll_deg, lo=self.lo, hi=self.hi) + pans
         return []
 
     def finish(self, views: list[PlanView]) -> int:

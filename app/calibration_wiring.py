@@ -56,25 +56,28 @@ def _outline(corners: np.ndarray, board: BoardSpec) -> np.ndarray:
     return np.array([g[0, 0], g[0, -1], g[-1, -1], g[-1, 0]])
 
 
-_AREAS = (("top left", "top", "top right"), ("left", "centre", "right"),
-          ("bottom left", "bottom", "bottom right"))
+_CORNER_CELLS = {"top left": (0, 0), "top right": (0, -1), "bottom left": (-1, 0),
+                 "bottom right": (-1, -1)}
 
 
-def coverage_hint(corner_sets: list[np.ndarray], image_size: tuple[int, int] | None) -> str:
-    """Which ninths of the image the captured corners cover, and what is missing."""
+def coverage_hint(corner_sets: list[np.ndarray], image_size: tuple[int, int] | None, *,
+                  cells: int = 6) -> str:
+    """How much of the image the captured corners cover (a ``cells`` x ``cells`` grid),
+    and which of the image's corners none reached yet (where distortion is strongest)."""
     if not corner_sets or image_size is None:
         return "No views yet: show the board in the middle first, then near the edges " \
                "and corners of the image, tilted different ways."
     w, h = image_size
-    hit = np.zeros((3, 3), dtype=bool)
+    hit = np.zeros((cells, cells), dtype=bool)
     for c in corner_sets:
         c = np.asarray(c, dtype=float)
-        i = np.clip((c[:, 1] * 3 // h).astype(int), 0, 2)
-        j = np.clip((c[:, 0] * 3 // w).astype(int), 0, 2)
+        i = np.clip((c[:, 1] * cells // h).astype(int), 0, cells - 1)
+        j = np.clip((c[:, 0] * cells // w).astype(int), 0, cells - 1)
         hit[i, j] = True
-    missing = [_AREAS[i][j] for i in range(3) for j in range(3) if not hit[i, j]]
-    text = f"Corners cover {int(hit.sum())} of 9 image areas"
-    return text + (f"; none yet at: {', '.join(missing)}." if missing else ".") + \
+    missing = [name for name, ij in _CORNER_CELLS.items() if not hit[ij]]
+    text = f"Corners cover {100 * hit.mean():.0f} % of the image"
+    return text + (f"; none yet near the {', '.join(missing)} corner"
+                   f"{'s' if len(missing) > 1 else ''}." if missing else ".") + \
         " Tilt the board (or the camera) differently between views."
 
 
@@ -108,7 +111,7 @@ class CalibrationController(QtCore.QObject):
         self.camera_path = paths.intrinsics_path(c.intrinsics_file)
         self.hand_eye_path = paths.hand_eye_path(c.hand_eye_file)
         self.goal_views, self.min_views = 12, 6
-        self.camera_plan_orbits, self.hand_eye_orbits, self.hand_eye_ring = 9, 4, 6
+        self.camera_plan_orbits, self.hand_eye_orbits, self.hand_eye_ring = 5, 4, 6
         self.settle_s = 0.25
         self.wizard: CalibrationWizard | None = None
         self.run: ViewPlanRun | None = None

@@ -73,7 +73,10 @@ def test_camera_views_plan_gives_views_for_zhang_without_intrinsics(cell):
     *_, intr = cell
     plan = CameraViewsPlan(BOARD, orbits=5, lo=LO, hi=HI)
     n, views, visited = _run(plan, cell)
-    assert n == len(views) == 8  # start, probe, back-off and 5 orbits: all see the board
+    assert n == len(views) == 12  # start, probe, back-off, 5 orbits, 4 pans: all see it
+    assert all(inside(t, LO, HI) for t in visited)
+    from app.calibration_wiring import coverage_hint
+    assert "none yet near" not in coverage_hint([v.corners for v in views], (640, 480))
     calib = calibrate_camera([v.corners for v in views], BOARD, views[0].image_size,
                              fix_k3=True)
     assert calib.rms_px < 0.5
@@ -134,3 +137,16 @@ def test_same_view_tells_a_still_board_from_a_moving_one():
     assert not same_view(a, CornerResult(True, c + 1.0, (640, 480), True), tol_px=0.5)
     assert same_view(none, none, tol_px=0.5)
     assert not same_view(a, none, tol_px=0.5) and not same_view(none, a, tol_px=0.5)
+
+
+def test_coverage_hint_names_the_image_corners_not_reached():
+    from app.calibration_wiring import coverage_hint
+
+    assert coverage_hint([], None).startswith("No views yet")
+    centre = np.array([[300.0, 220.0], [310.0, 230.0]])
+    text = coverage_hint([centre], (640, 480))
+    assert text.startswith("Corners cover 3 % of the image")  # 1 of 36 cells
+    assert "top left, top right, bottom left, bottom right corners" in text
+    corners = np.array([[5.0, 5.0], [630.0, 5.0], [5.0, 470.0], [630.0, 470.0]])
+    text = coverage_hint([centre, corners], (640, 480))
+    assert text.startswith("Corners cover 14 % of the image.")

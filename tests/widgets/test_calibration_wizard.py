@@ -66,13 +66,13 @@ def test_progress_count_and_calibrate_needs_the_minimum(qtbot, wizard, board_vie
     page = wizard.camera_page
     res = detect_corners(board_view[0], BOARD)
     quad = res.corners[[0, 8, 53, 45]]
-    page.set_views(5, [quad] * 5, "Corners cover 1 of 9 image areas")
+    page.set_views(5, [quad] * 5, "Corners cover 8 % of the image")
     assert page.progress.text() == "5 / 12 views (minimum 6)"
     assert not page.calibrate_button.isEnabled()
     assert "at least 6" in page.calibrate_button.toolTip()
-    page.set_views(6, [quad] * 6, "Corners cover 1 of 9 image areas")
+    page.set_views(6, [quad] * 6, "Corners cover 8 % of the image")
     assert page.calibrate_button.isEnabled()
-    assert page.coverage.text().startswith("Corners cover 1 of 9")
+    assert page.coverage.text().startswith("Corners cover 8 %")
     page.set_busy(True, "calibrating from 6 views…")
     assert not page.calibrate_button.isEnabled() and not page.capture_button.isEnabled()
     assert page.busy_bar.isVisibleTo(page)
