@@ -282,6 +282,11 @@ class HandEyePlan:
 
     def measure(self, image: np.ndarray, T_base_flange: np.ndarray):
         res = detect_corners(image, self.board)
+        size = (int(self.intrinsics.width), int(self.intrinsics.height))
+        if res.image_size != size:
+            raise CalibrationError(f"the camera delivers {res.image_size[0]} x "
+                                   f"{res.image_size[1]} px but the intrinsics are for "
+                                   f"{size[0]} x {size[1]} px: calibrate the camera again")
         if res.found and not res.oriented:
             return CornerResult(False, res.corners, res.image_size, False,
                                 "board found but its orientation is ambiguous"), None

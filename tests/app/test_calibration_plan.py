@@ -95,6 +95,17 @@ def test_plans_refuse_to_start_without_the_board_in_view(cell):
             plan.next_stage([])
 
 
+def test_hand_eye_plan_refuses_views_of_another_size_than_the_intrinsics(cell):
+    from dataclasses import replace
+
+    world, ren, mount, home, intr = cell
+    plan = HandEyePlan(BOARD, replace(intr, width=1280, height=960), orbits=3, ring=3,
+                       lo=LO, hi=HI)
+    with pytest.raises(CalibrationError, match="delivers 640 x 480 px but the intrinsics "
+                                               "are for 1280 x 960"):
+        plan.measure(ren.render(world, home @ mount), home)
+
+
 def test_hand_eye_plan_needs_an_orientable_board(cell):
     with pytest.raises(ValueError, match="cols \\+ rows odd"):
         HandEyePlan(BoardSpec(8, 6, 25.0), cell[4], orbits=3, ring=3, lo=LO, hi=HI)

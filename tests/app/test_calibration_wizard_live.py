@@ -177,3 +177,13 @@ def test_robot_views_then_cancel_mid_plan_stops_the_robot(qtbot, console, sim_ce
     flange = sim_cell.truth()["flange"]
     qtbot.wait(300)
     assert sim_cell.truth()["flange"] == flange  # nothing more was sent
+
+    # closing the wizard mid-plan stops the robot too, and puts the objects back
+    qtbot.mouseClick(he_page.run_button, LEFT)
+    run = cal.run
+    qtbot.waitUntil(lambda: run.visited >= 2 and sim_cell.truth()["moving"], timeout=20000)
+    wiz.close()
+    qtbot.waitUntil(lambda: not sim_cell.truth()["moving"], timeout=1000)
+    assert not run.running and cal.wizard is None
+    assert sim_cell.truth()["mode"] == "objects"
+    assert any("the wizard was closed" in m for m in console.log_pane.messages())
