@@ -66,8 +66,10 @@ def test_clicking_a_models_pick_button_puts_the_object_at_the_place_position(qtb
 
 def test_a_lost_robot_link_during_a_pick_is_shown_within_a_second(qtbot, console, sim_cell):
     _click_pick(qtbot, console)
-    qtbot.waitUntil(lambda: console.pick.sequence.step == "approach"
-                    and sim_cell.truth()["moving"], timeout=20000)
+    seq = console.pick.sequence
+    qtbot.waitUntil(lambda: (seq.step == "approach" and sim_cell.truth()["moving"])
+                    or not seq.running, timeout=20000)
+    assert seq.running and seq.step == "approach", console.pick.panel.status_label.text()
     sim_cell.control("robot_server", up=False)
     t0 = time.monotonic()
     frozen = sim_cell.truth()["flange"]

@@ -115,7 +115,7 @@ def test_a_grasp_below_a_raised_workspace_floor_is_refused_after_the_views(qapp,
     cell = make_cell(settings, sim_cell, calibration, model)
     try:
         res = cell.run_cycle(model)
-        assert res.result == "failed" and res.failed_step == "locate"
+        assert res.result == "failed" and res.failed_step == "locate", res.error
         assert "descend: target outside the workspace" in res.error
         moves = _movels(cell.robot.sent_lines)
         assert len(moves) == 1, moves  # only the move D between the views
