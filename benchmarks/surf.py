@@ -205,7 +205,7 @@ def main(argv=None) -> int:
     names = list(methods)
     hdr = f"{'pair':<12}" + "".join(f"| {m:^29} " for m in names)
     print(hdr)
-    print(f"{'':<12}" + "".join(f"| {'kp1/kp2':>11} {'rep':>5} {'ms':>5} {'H':>3} " for _ in names))
+    print(f"{'':<12}" + "".join(f"| {'kp1/kp2':>11} {'rep':>5} {'match':>5} {'H':>3} " for _ in names))
     for pair in results[names[0]]:
         line = f"{pair:<12}"
         for m in names:
