@@ -111,7 +111,10 @@ class VisionController(QtCore.QObject):
         window.statusBar().addPermanentWidget(self.rate_label)
 
         # [vision worker] on the console's newest frame
-        self.thread, self.worker = start_vision(console.latest, detector=self.detector)
+        # in a child process (no GIL shared with the GUI), capped so the pane keeps rate
+        self.thread, self.worker = start_vision(console.latest, detector=self.detector,
+                                                isolate=True,
+                                                max_rate_hz=console.settings.vision.max_rate_hz)
         self.worker.identified.connect(self._on_result)
         # a bound method of this GUI-thread QObject, not a lambda: PySide runs a plain
         # callable connected to a worker's signal in the worker's thread

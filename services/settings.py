@@ -98,6 +98,9 @@ class VisionSettings:
                                  "on its own model; the paper's white clip about 60-100 on the "
                                  "yellow clip's)", minimum=0.0, maximum=255.0)
     library_dir: str = _f("", "", "Model library folder (empty: the user data directory)")
+    max_rate_hz: float = _f(10.0, "Hz", "At most this many identifications a second in the "
+                            "console; vision and the camera pane share the CPU",
+                            minimum=0.5, maximum=60.0)
 
 
 @dataclass(frozen=True)

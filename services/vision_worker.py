@@ -66,6 +66,11 @@ class IdentifyWorker(QtCore.QObject):
         For frames and models alike (default: SURF with its default parameters).
     idle_poll_s : float, keyword-only
         How long the worker waits before asking again when there is no new frame.
+    max_rate_hz : float or None, keyword-only
+        At most this many identifications a second (None: as fast as it can).
+    isolate : bool, keyword-only
+        Run identification in a child process (services.vision.remote) so that it does
+        not contend with the GUI thread for the GIL; the console uses this.
     parent : QObject, optional
         Must be None if the worker is moved to a thread.
 
@@ -83,8 +88,14 @@ class IdentifyWorker(QtCore.QObject):
 
     def __init__(self, frame_provider: Callable[[], Any], *,
                  detector: DetectorSettings | None = None,
-                 idle_poll_s: float = 0.005, parent: QtCore.QObject | None = None) -> None:
+                 idle_poll_s: float = 0.005, isolate: bool = False,
+                 max_rate_hz: float | None = None,
+                 parent: QtCore.QObject | None = None) -> None:
         super().__init__(parent)
+        self._isolate = bool(isolate)
+        if max_rate_hz is not None and not (max_rate_hz > 0):
+            raise ValueError(f"max_rate_hz must be > 0 or None, got {max_rate_hz!r}")
+        self._min_period_s = 1.0 / max_rate_hz if max_rate_hz else 0.0
         if not callable(frame_provider):
             raise TypeError(f"frame_provider must be callable, got {type(frame_provider).__name__}")
         detector = DetectorSettings() if detector is None else detector
@@ -147,7 +158,18 @@ class IdentifyWorker(QtCore.QObject):
             self.finished.emit()
 
     def _loop(self) -> None:
-        identifier = Identifier((), detector=self._detector)
+        if not self._isolate:
+            self._loop_with(Identifier((), detector=self._detector))
+            return
+        from services.vision.remote import RemoteIdentifier
+
+        remote = RemoteIdentifier(self._detector)
+        try:
+            self._loop_with(remote)
+        finally:
+            remote.close()
+
+    def _loop_with(self, identifier) -> None:
         version = -1
         last_error = ""
         t_rate, n_rate = time.monotonic(), 0
@@ -182,6 +204,9 @@ class IdentifyWorker(QtCore.QObject):
             last_error = ""
             self.frames_processed += 1
             self.identified.emit(VisionResult(frame, ident, elapsed, models))
+            if self._min_period_s > 0:
+                # the rate cap leaves CPU to the camera pane (two cores are shared with it)
+                self._stop.wait(max(0.0, self._min_period_s - elapsed / 1e3))
             n_rate += 1
             now = time.monotonic()
             if now - t_rate >= 1.0:
@@ -199,7 +224,9 @@ class IdentifyWorker(QtCore.QObject):
 def start_vision(frame_provider: Callable[[], Any], *,
                  detector: DetectorSettings | None = None,
                  models: Sequence[Model] = (),
-                 idle_poll_s: float = 0.005) -> tuple[QtCore.QThread, IdentifyWorker]:
+                 idle_poll_s: float = 0.005,
+                 isolate: bool = False,
+                 max_rate_hz: float | None = None) -> tuple[QtCore.QThread, IdentifyWorker]:
     """Build an :class:`IdentifyWorker`, move it to a new QThread and start it.
 
     Returns
@@ -207,7 +234,8 @@ def start_vision(frame_provider: Callable[[], Any], *,
     (QThread, IdentifyWorker)
         Pass both to :func:`stop_vision`.
     """
-    worker = IdentifyWorker(frame_provider, detector=detector, idle_poll_s=idle_poll_s)
+    worker = IdentifyWorker(frame_provider, detector=detector, idle_poll_s=idle_poll_s,
+                            isolate=isolate, max_rate_hz=max_rate_hz)
     worker.set_models(models)
     thread = QtCore.QThread()
     thread.setObjectName("vision")

@@ -178,3 +178,32 @@ def test_bad_arguments_are_typed_errors():
     w = IdentifyWorker(lambda: None)
     with pytest.raises(TypeError, match="Model"):
         w.set_models(["yellow clip"])
+
+
+def test_isolated_worker_identifies_in_a_child_process_and_respects_the_rate_cap(qtbot):
+    import time as _time
+
+    import numpy as _np
+
+    from services.camera.frame import Frame
+    from services.vision_worker import start_vision, stop_vision
+
+    img = _np.random.default_rng(0).integers(0, 255, (240, 320, 3), dtype=_np.uint8)
+    n = [0]
+
+    def provider():
+        n[0] += 1
+        return Frame(img, _time.monotonic(), n[0], "test")
+
+    thread, worker = start_vision(provider, isolate=True, max_rate_hz=4.0)
+    got = []
+    worker.identified.connect(got.append)
+    try:
+        qtbot.waitUntil(lambda: len(got) >= 1, timeout=20000)   # the child has started
+        first = len(got)
+        t0 = _time.monotonic()
+        qtbot.wait(2000)
+        rate = (len(got) - first) / (_time.monotonic() - t0)
+        assert 0 < rate <= 4.0 * 1.25, rate
+    finally:
+        assert stop_vision(thread, worker)
