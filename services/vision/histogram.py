@@ -36,7 +36,6 @@ __all__ = [
     "SAT_RANGE",
     "hs_bin_index",
     "hs_histogram",
-    "object_histogram",
     "back_projection_lut",
     "back_project",
     "back_project_bins",
@@ -131,64 +130,6 @@ def hs_histogram(image_bgr: np.ndarray, *, mask: np.ndarray | None = None) -> np
             raise ValueError("mask selects no pixel")
     counts = np.bincount(idx.ravel(), minlength=HUE_BINS * SAT_BINS).astype(np.float64)
     return (counts / counts.sum()).reshape(HUE_BINS, SAT_BINS)
-
-
-def object_histogram(image_bgr: np.ndarray, roi, *, ring: float = 0.25,
-                     min_kept: float = 0.3) -> np.ndarray:
-    """H–S histogram of the object in an operator's box, the background weighted out.
-
-    An operator's box around a rotated object also holds table at its corners. A
-    uniform table puts all its pixels in one or two bins, while a printed object spreads
-    over many, so even 15 % of table can become the model's most probable bin. Back
-    projection is normalised to that bin, so the object would then score low against its
-    own model. The box is taken as a mixture ``f * h_ring + (1 - f) * h_object``, with
-    ``h_ring`` the histogram of a ring just outside the box (the background). ``f`` is
-    the largest share of background that the box's histogram can hold:
-    ``min(h_box / h_ring)`` over the ring's main bins (those above 5 %). The object's
-    histogram is what remains, clipped at zero. This is the background-subtraction
-    reading of Swain & Ballard's ratio histogram ("Color indexing", IJCV 7(1), 1991).
-
-    Parameters
-    ----------
-    image_bgr : (H, W, 3) uint8
-        The whole teaching image.
-    roi : (x, y, w, h)
-        The box, pixels, inside the image.
-    ring : float, keyword-only
-        Ring width as a fraction of the box's width and height (at least 4 px).
-    min_kept : float, keyword-only
-        If less than this fraction of the box's histogram survives (the object has the
-        colours of its background), the plain box histogram is returned.
-        ``f`` is capped at 0.9 for the same reason.
-
-    Returns
-    -------
-    (16, 16) float64
-        Sums to 1. The plain :func:`hs_histogram` of the box when no ring fits inside
-        the image or too little survives.
-    """
-    img = _check_bgr(image_bgr)
-    x, y, w, h = (int(v) for v in roi)
-    hh, ww = img.shape[:2]
-    if w <= 0 or h <= 0 or x < 0 or y < 0 or x + w > ww or y + h > hh:
-        raise ValueError(f"roi {roi!r} is not inside the {ww}x{hh} image")
-    box = hs_histogram(img[y:y + h, x:x + w])
-    mx, my = max(4, round(ring * w)), max(4, round(ring * h))
-    x0, y0 = max(0, x - mx), max(0, y - my)
-    x1, y1 = min(ww, x + w + mx), min(hh, y + h + my)
-    mask = np.ones((y1 - y0, x1 - x0), bool)
-    mask[y - y0:y - y0 + h, x - x0:x - x0 + w] = False
-    if mask.sum() < 0.1 * w * h:
-        return box
-    around = hs_histogram(img[y0:y1, x0:x1], mask=mask)
-    main = around > 0.05
-    if not main.any():
-        return box
-    share = float(min(0.9, np.min(box[main] / around[main])))
-    kept = np.clip(box - share * around, 0.0, None)
-    if kept.sum() < min_kept:
-        return box
-    return kept / kept.sum()
 
 
 def back_projection_lut(hist: np.ndarray) -> np.ndarray:

@@ -40,7 +40,7 @@ from services.vision.features import (
     Features,
     detect_features,
 )
-from services.vision.histogram import HUE_BINS, SAT_BINS, histogram_image, object_histogram
+from services.vision.histogram import HUE_BINS, SAT_BINS, histogram_image, hs_histogram
 
 __all__ = [
     "VisionInputError",
@@ -323,8 +323,7 @@ def teach_preview(image: np.ndarray, roi, *, detector: DetectorSettings,
     x, y, w, h = check_roi(roi, image.shape)
     crop = _readonly(image[y:y + h, x:x + w])
     kps = detect_features(crop, detector.create(), pad=CROP_PAD_PX)
-    # the background around the box is weighted out of the colour model
-    hist = object_histogram(image, (x, y, w, h))
+    hist = hs_histogram(crop)
     thr = thresholds or Thresholds()
     return TeachPreview(crop, (x, y, w, h), kps, _readonly(hist), histogram_image(hist),
                         detector, KEYPOINTS_PER_INLIER * thr.min_inliers)
