@@ -14,9 +14,11 @@ so the caller can connect to ``failed`` after the call returns.
 
 from __future__ import annotations
 
+from collections import OrderedDict
+
 from PySide6 import QtCore
 
-__all__ = ["PendingCommand", "PENDING", "ACCEPTED", "DONE", "FAILED"]
+__all__ = ["PendingCommand", "CommandTable", "PENDING", "ACCEPTED", "DONE", "FAILED"]
 
 PENDING, ACCEPTED, DONE, FAILED = "pending", "accepted", "done", "failed"
 
@@ -121,3 +123,59 @@ class PendingCommand(QtCore.QObject):
         self.timer.stop()
         self._state, self._reason = FAILED, reason
         QtCore.QTimer.singleShot(0, self, lambda: self.failed.emit(reason))
+
+
+class CommandTable:
+    """A link's commands in flight, by wire id, and the kinds of the last ones that ended.
+
+    Remembering ended ids lets a link tell a late reply (to a command that timed out or
+    failed) from a reply to an id it never sent.
+
+    Parameters
+    ----------
+    retired_kept : int
+        How many ended ids to remember.
+    """
+
+    def __init__(self, retired_kept: int) -> None:
+        self._pending: dict[int, PendingCommand] = {}
+        self._retired: OrderedDict[int, str] = OrderedDict()
+        self._kept = int(retired_kept)
+
+    def __len__(self) -> int:
+        return len(self._pending)
+
+    def __contains__(self, cid: int) -> bool:
+        return cid in self._pending
+
+    def add(self, cmd: PendingCommand) -> None:
+        """Track ``cmd`` under its id (a reused id is no longer a retired one)."""
+        self._pending[cmd.id] = cmd
+        self._retired.pop(cmd.id, None)
+
+    def get(self, cid: int) -> PendingCommand | None:
+        return self._pending.get(cid)
+
+    def release(self, cmd: PendingCommand) -> bool:
+        """Stop tracking ``cmd`` and remember its id; False if it was not tracked."""
+        if self._pending.get(cmd.id) is not cmd:
+            return False
+        del self._pending[cmd.id]
+        self._retire(cmd)
+        return True
+
+    def drain(self) -> list[PendingCommand]:
+        """Every tracked command, now released (for failing them all on link loss)."""
+        cmds, self._pending = list(self._pending.values()), {}
+        for cmd in cmds:
+            self._retire(cmd)
+        return cmds
+
+    def retired_kind(self, cid: int) -> str | None:
+        """The kind of the ended command with this id, if it is still remembered."""
+        return self._retired.get(cid)
+
+    def _retire(self, cmd: PendingCommand) -> None:
+        self._retired[cmd.id] = cmd.kind
+        while len(self._retired) > self._kept:
+            self._retired.popitem(last=False)

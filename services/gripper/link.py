@@ -15,12 +15,11 @@ from __future__ import annotations
 
 import math
 import weakref
-from collections import OrderedDict
 from typing import Any, Protocol, runtime_checkable
 
 from PySide6 import QtCore, QtSerialPort
 
-from services.commands import ACCEPTED, PENDING, PendingCommand
+from services.commands import ACCEPTED, PENDING, CommandTable, PendingCommand
 from services.gripper import protocol as gp
 from services.settings import GripperSettings
 
@@ -111,8 +110,7 @@ class GripperLink(QtCore.QObject):
         self._want = False
         self._backoff = _FIRST_BACKOFF_S
         self._next_seq = 1
-        self._pending: dict[int, PendingCommand] = {}
-        self._retired: OrderedDict[int, str] = OrderedDict()
+        self._pending = CommandTable(_RETIRED_KEPT)
         self._framer = gp.SentenceFramer()
         self._poll_cmd: PendingCommand | None = None
         self.sent_sentences: list[bytes] = []  # last sentences written (diagnostics)
@@ -233,9 +231,7 @@ class GripperLink(QtCore.QObject):
         was_connected = self._state == "connected"
         self._poll_timer.stop()
         self._set_state("disconnected")
-        pending, self._pending = self._pending, {}
-        for seq, cmd in pending.items():
-            self._retire(seq, cmd.kind)
+        for cmd in self._pending.drain():
             cmd.mark_failed(reason)
         self._poll_cmd = None
         if self._port.isOpen():
@@ -300,8 +296,7 @@ class GripperLink(QtCore.QObject):
         except gp.GripperProtocolError as exc:
             cmd.fail_soon(f"cannot encode {cmd.kind}: {exc}")
             return cmd
-        self._pending[cmd.id] = cmd
-        self._retired.pop(cmd.id, None)
+        self._pending.add(cmd)
         # a weak reference: the timer belongs to the command, a strong one would be a
         # cycle through C++ that Python's collector cannot see
         ref = weakref.ref(cmd)
@@ -312,15 +307,8 @@ class GripperLink(QtCore.QObject):
         self._port.flush()
         return cmd
 
-    def _retire(self, seq: int, kind: str) -> None:
-        self._retired[seq] = kind
-        while len(self._retired) > _RETIRED_KEPT:
-            self._retired.popitem(last=False)
-
     def _release(self, cmd: PendingCommand) -> None:
-        if self._pending.get(cmd.id) is cmd:
-            del self._pending[cmd.id]
-            self._retire(cmd.id, cmd.kind)
+        self._pending.release(cmd)
 
     def _finish(self, cmd: PendingCommand, result: object) -> None:
         self._release(cmd)
@@ -373,8 +361,8 @@ class GripperLink(QtCore.QObject):
         shown = sentence.decode("ascii", "backslashreplace")
         cmd = self._pending.get(rep.seq)
         if cmd is None:
-            if rep.seq in self._retired:
-                self.log.emit("info", f"gripper: late reply for {self._retired[rep.seq]} "
+            if (late := self._pending.retired_kind(rep.seq)) is not None:
+                self.log.emit("info", f"gripper: late reply for {late} "
                               f"#{rep.seq}, which had already ended, ignored: {shown!r}")
             else:
                 self._problem(f"reply for unknown sequence number {rep.seq}: {shown!r}")

@@ -21,12 +21,11 @@ Rules it keeps (see ``docs/protocols.md``):
 from __future__ import annotations
 
 import time
-from collections import OrderedDict
 from typing import Any, Protocol, runtime_checkable
 
 from PySide6 import QtCore, QtNetwork
 
-from services.commands import ACCEPTED, PENDING, PendingCommand
+from services.commands import ACCEPTED, PENDING, CommandTable, PendingCommand
 from services.geometry import Pose
 from services.robot import protocol as rp
 from services.robot.safety import UnsafeTarget, check_target
@@ -110,8 +109,7 @@ class RobotLink(QtCore.QObject):
         self._want = False
         self._backoff = _FIRST_BACKOFF_S
         self._next_id = 1
-        self._pending: dict[int, PendingCommand] = {}
-        self._retired: OrderedDict[int, str] = OrderedDict()
+        self._pending = CommandTable(_RETIRED_KEPT)
         self._framer = rp.LineFramer()
         self._poll_cmd: PendingCommand | None = None
         self.sent_lines: list[bytes] = []  # last lines written, newest last (diagnostics)
@@ -243,9 +241,7 @@ class RobotLink(QtCore.QObject):
         self._connect_timer.stop()
         self._poll_timer.stop()
         self._set_state("disconnected")
-        pending, self._pending = self._pending, {}
-        for cid, cmd in pending.items():
-            self._retire(cid, cmd.kind)
+        for cmd in self._pending.drain():
             cmd.mark_failed(reason)
         self._poll_cmd = None
         if was_connected:
@@ -309,7 +305,7 @@ class RobotLink(QtCore.QObject):
         except rp.RobotProtocolError as exc:
             cmd.fail_soon(f"cannot encode {cmd.kind}: {exc}")
             return cmd
-        self._pending[cmd.id] = cmd
+        self._pending.add(cmd)
         cid = cmd.id
         cmd.timer.timeout.connect(lambda: self._timed_out(cid))
         cmd.timer.start(round(self.settings.command_timeout_s * 1000))
@@ -319,19 +315,12 @@ class RobotLink(QtCore.QObject):
         self._sock.flush()
         return cmd
 
-    def _retire(self, cid: int, kind: str) -> None:
-        self._retired[cid] = kind
-        while len(self._retired) > _RETIRED_KEPT:
-            self._retired.popitem(last=False)
-
     def _finish(self, cmd: PendingCommand, result: object) -> None:
-        self._pending.pop(cmd.id, None)
-        self._retire(cmd.id, cmd.kind)
+        self._pending.release(cmd)
         cmd.mark_done(result)
 
     def _fail(self, cmd: PendingCommand, reason: str) -> None:
-        self._pending.pop(cmd.id, None)
-        self._retire(cmd.id, cmd.kind)
+        self._pending.release(cmd)
         cmd.mark_failed(reason)
 
     def _timed_out(self, cid: int) -> None:
@@ -380,8 +369,8 @@ class RobotLink(QtCore.QObject):
         shown = line.decode("ascii", "backslashreplace")
         cmd = self._pending.get(rep.id)
         if cmd is None:
-            if rep.id in self._retired:
-                self.log.emit("info", f"robot: late reply for {self._retired[rep.id]} "
+            if (late := self._pending.retired_kind(rep.id)) is not None:
+                self.log.emit("info", f"robot: late reply for {late} "
                               f"#{rep.id}, which had already ended, ignored: {shown!r}")
             elif isinstance(rep, rp.Error) and rep.id == 0:
                 self._problem(f"controller reported an error for no command: "
