@@ -51,3 +51,24 @@ def sim_cell(tmp_path):
         yield proc
     finally:
         proc.stop()
+
+
+@pytest.fixture
+def start_console(qtbot, sim_cell):
+    """Build, show and start a Console on ``sim_cell`` with the given settings; every
+    console it made is shut down after the test."""
+    from app.composition import Console, resolve_endpoints
+
+    made = []
+
+    def _start(settings):
+        c = Console(settings, resolve_endpoints(settings, sim_cell), sim=sim_cell)
+        made.append(c)
+        qtbot.addWidget(c.window)
+        c.window.show()
+        c.start()
+        return c
+
+    yield _start
+    for c in made:
+        c.shutdown()

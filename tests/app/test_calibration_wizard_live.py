@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from PySide6 import QtCore
 
-from app.composition import Console, resolve_endpoints
 from services.geometry import Pose, invert, pose_to_matrix
 from services.settings import Settings, with_value
 from services.vision.calibration import load_camera_calibration, load_hand_eye
@@ -39,19 +38,14 @@ def _view_pose(ax: float, ay: float, rz: float) -> Pose:
 
 
 @pytest.fixture
-def console(qtbot, sim_cell):
-    settings = with_value(with_value(Settings(), "robot.speed_mm_s", 250.0),
-                          "camera.max_fps", 30.0)
-    c = Console(settings, resolve_endpoints(settings, sim_cell), sim=sim_cell)
-    qtbot.addWidget(c.window)
-    c.window.show()
-    c.start()
+def console(qtbot, start_console):
+    c = start_console(with_value(with_value(Settings(), "robot.speed_mm_s", 250.0),
+                                 "camera.max_fps", 30.0))
     qtbot.waitUntil(lambda: c.robot.state == "connected" and c.latest() is not None,
                     timeout=10000)
     cal = c.calibration
     cal.hand_eye_orbits, cal.hand_eye_ring, cal.camera_plan_orbits = 4, 4, 4  # < 60 s
-    yield c
-    c.shutdown()
+    return c
 
 
 def _open(qtbot, console, sim_cell):

@@ -15,14 +15,8 @@ from services.settings import Settings, with_value
 
 
 @pytest.fixture
-def console(qtbot, sim_cell):
-    settings = with_value(Settings(), "camera.max_fps", 60.0)
-    c = Console(settings, resolve_endpoints(settings, sim_cell), sim=sim_cell)
-    qtbot.addWidget(c.window)
-    c.window.show()
-    c.start()
-    yield c
-    c.shutdown()
+def console(start_console):
+    return start_console(with_value(Settings(), "camera.max_fps", 60.0))
 
 
 def _wait_connected(qtbot, console):

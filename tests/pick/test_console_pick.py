@@ -17,16 +17,11 @@ LEFT = QtCore.Qt.MouseButton.LeftButton
 
 
 @pytest.fixture
-def console(qtbot, sim_cell, pick_data):
-    settings = fast_settings(**{"camera.max_fps": 30.0})
-    c = Console(settings, resolve_endpoints(settings, sim_cell), sim=sim_cell)
-    qtbot.addWidget(c.window)
-    c.window.show()
-    c.start()
+def console(qtbot, start_console, pick_data):
+    c = start_console(fast_settings(**{"camera.max_fps": 30.0}))
     qtbot.waitUntil(lambda: c.robot.state == "connected" and c.gripper.state == "connected"
                     and MODEL in c.pick.panel.pick_buttons, timeout=10000)
-    yield c
-    c.shutdown()
+    return c
 
 
 def _obj(truth):
