@@ -1,6 +1,6 @@
 """The one place that wires: settings, the simulated cell, links, workers and widgets.
 
-    [Camera source] --Frame--> [CaptureWorker (QThread)] --latest()--> [frame timer] --> [CameraPane]
+    [Camera source] --Frame--> [CaptureWorker (QThread)] --frame_ready, latest()--> [CameraPane]
     [JogPanel] --jog/home--> [RobotLink (QTcpSocket)] --pose--> [JogPanel]
     [JogPanel] --open/close--> [GripperLink (QSerialPort)] --status--> [JogPanel]
     every link / worker --log, errored--> [LogPane]
@@ -102,11 +102,10 @@ class Console(QtCore.QObject):
         self.jog.close_requested.connect(self.close_gripper)
         self.jog.stop_requested.connect(self.emergency_stop)
 
-        # [camera] capture worker thread; the view pulls the newest frame on a timer
+        # [camera] capture worker thread; each published frame's signal (queued into this
+        # thread) makes the view pull the newest frame. A timer that polled at twice the
+        # camera rate missed one frame of every pair a busy stream delivers together.
         self._capture = None
-        self._frame_timer = QtCore.QTimer(self)
-        self._frame_timer.setInterval(max(5, int(1000 / (2 * settings.camera.max_fps))))
-        self._frame_timer.timeout.connect(self._pull_frame)
 
         self.window.closing.connect(self.shutdown)
         for p in settings_problems:
@@ -134,7 +133,7 @@ class Console(QtCore.QObject):
             self._capture = (thread, worker)
             worker.opened.connect(self._camera_opened)
             worker.errored.connect(self._camera_error)
-        self._frame_timer.start()
+            worker.frame_ready.connect(self._on_frame_ready, QtCore.Qt.ConnectionType.QueuedConnection)
         if ep.robot is not None:
             self.robot.connect_to(*ep.robot)
         else:
@@ -151,7 +150,8 @@ class Console(QtCore.QObject):
         self._shut = True
         from services.camera.worker import stop_capture
 
-        self._frame_timer.stop()
+        if self._capture is not None:
+            self._capture[1].frame_ready.disconnect(self._on_frame_ready)
         self.calibration.shutdown()
         self.pick.shutdown()
         self.vision.shutdown()
@@ -172,7 +172,10 @@ class Console(QtCore.QObject):
         self.pane.show_message(f"camera: {message}")
         self.log_pane.append("error", f"camera: {message}")
 
-    @QtCore.Slot()
+    @QtCore.Slot(int)
+    def _on_frame_ready(self, _seq: int) -> None:
+        self._pull_frame()
+
     def _pull_frame(self) -> None:
         if self._capture is None:
             return

@@ -52,8 +52,10 @@ class CaptureWorker(QtCore.QObject):
     source : FrameSource
         Opened or not; the worker opens it (again after a loss).
     max_fps : float, optional, keyword-only
-        Publish at most this many frames per second. The source is still read as fast
-        as it delivers, so a live stream's buffers never fill with stale frames.
+        Publish at most this many frames per second on average (a token bucket that
+        holds ``BURST_FRAMES`` frames' worth, so a source slower than the cap loses no
+        frame to delivery jitter). The source is still read as fast as it delivers, so
+        a live stream's buffers never fill with stale frames.
     reopen_max_s : float, keyword-only
         Longest wait between attempts to re-open a lost source.
     fps_window_s : float, keyword-only
@@ -66,6 +68,10 @@ class CaptureWorker(QtCore.QObject):
     opened(str description), errored(str message), fps_measured(float), finished()
     """
 
+
+    #: Frames the rate cap lets through back to back after a pause: a network stream
+    #: delivers late frames in pairs, and a cap that spaced every pair would drop one.
+    BURST_FRAMES = 2.0
 
     def __init__(self, source: FrameSource, *, max_fps: float | None = None,
                  reopen_max_s: float = 5.0, fps_window_s: float = 1.0,
@@ -153,8 +159,7 @@ class CaptureWorker(QtCore.QObject):
         backoff = _FIRST_BACKOFF_S
         is_open = False
         seq = 0
-        min_gap = 1.0 / self.max_fps if self.max_fps else 0.0
-        last_pub = -1e9
+        tokens, last_t = self.BURST_FRAMES, time.monotonic()  # the rate cap's bucket
         window_t0: float | None = None  # the window starts at a frame: rate = intervals / time
         window_n = 0
         while not self._stop.is_set():
@@ -191,8 +196,12 @@ class CaptureWorker(QtCore.QObject):
                 continue
             self.frames_read += 1
             now = time.monotonic()
-            if now - last_pub < min_gap:
-                continue
+            if self.max_fps:
+                tokens = min(self.BURST_FRAMES, tokens + (now - last_t) * self.max_fps)
+                last_t = now
+                if tokens < 1.0:
+                    continue
+                tokens -= 1.0
             try:
                 img = as_bgr(img)
             except ValueError as exc:
@@ -202,7 +211,6 @@ class CaptureWorker(QtCore.QObject):
                 img.flags.writeable = False  # shared across threads from here on
             frame = Frame(img, now, seq, desc)
             seq += 1
-            last_pub = now
             with self._lock:
                 self._latest = frame
             self.frames_published += 1

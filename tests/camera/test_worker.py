@@ -138,7 +138,7 @@ def test_exception_in_read_is_reported_not_raised(qtbot, capture):
     qtbot.waitUntil(lambda: src.opens >= 2 and worker.frames_published >= 5, timeout=3000)
 
 
-def test_max_fps_limits_published_frames_not_reads(qtbot, capture):
+def test_max_fps_limits_the_published_rate_not_reads(qtbot, capture):
     src = FlakySource(frames_per_open=10**9, gap_s=0.001)
     _, worker = capture(src, max_fps=20.0)
     seen = {}
@@ -148,12 +148,36 @@ def test_max_fps_limits_published_frames_not_reads(qtbot, capture):
         seen[f.seq] = f.timestamp
 
     worker.frame_ready.connect(note)
-    qtbot.waitUntil(lambda: len(seen) >= 6 and worker.frames_read > worker.frames_published,
-                    timeout=10000)
-    # published frames are never closer than 1 / max_fps, however fast the source
-    gaps = [seen[s + 1] - seen[s] for s in seen if s + 1 in seen]
-    assert gaps and min(gaps) >= 1 / 20.0
-    assert worker.frames_read > worker.frames_published
+    qtbot.waitUntil(lambda: len(seen) >= 16, timeout=10000)
+    # a source ~50x faster than the cap: on average no more than max_fps, plus the
+    # bucket's burst, however fast the source reads
+    first, last = min(seen), max(seen)
+    span = seen[last] - seen[first]
+    assert (last - first) <= 20.0 * span + CaptureWorker.BURST_FRAMES
+    assert worker.frames_read > 5 * worker.frames_published
+
+
+class JitterySource(FlakySource):
+    """25 frames per second on average, delivered in late pairs (gaps of 10 and 70 ms),
+    as a network stream does when the machine is busy."""
+
+    def __init__(self, n):
+        super().__init__(frames_per_open=n)
+        self.gaps = [0.010, 0.070] * n
+
+    def read(self):
+        self.gap_s = self.gaps[self.reads]
+        return super().read()
+
+
+def test_max_fps_above_the_camera_rate_drops_no_jittery_frame(qtbot, capture):
+    # cap 30 fps, camera 25 fps: a cap that spaced frames 1/30 s apart dropped every
+    # early frame of a pair (the console's pane ran at 21 fps that way)
+    src = JitterySource(30)
+    _, worker = capture(src, max_fps=30.0)
+    qtbot.waitUntil(lambda: src.reads >= 30, timeout=10000)
+    qtbot.waitUntil(lambda: worker.frames_read == 30, timeout=3000)
+    assert worker.frames_published == worker.frames_read == 30
 
 
 def test_fps_is_measured(qtbot, image_folder):
