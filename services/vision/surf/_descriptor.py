@@ -94,7 +94,7 @@ def _grouped(keys: np.ndarray):
         yield u, np.flatnonzero(keys == u)
 
 
-def _sample(maps: _HaarMaps, o_arr, h_arr, kx, ky, s, offx, offy, rot=None, out=None,
+def _sample(maps: _HaarMaps, o_arr, h_arr, kx, ky, s, q, rot=None, out=None,
             tag="", interp=None):
     """Sample the Haar responses dx, dy for N keypoints at M offsets each.
 
@@ -105,8 +105,9 @@ def _sample(maps: _HaarMaps, o_arr, h_arr, kx, ky, s, offx, offy, rot=None, out=
         Pyramid level and wavelet side (level pixels) per keypoint (``_buckets``).
     kx, ky, s : ndarray (N,)
         Keypoint centres (full resolution) and scales.
-    offx, offy : ndarray float32 (M,)
-        Sample offsets in units of s, in the keypoint frame.
+    q : ndarray float32 (3, M)
+        ``[1; offx; offy]``: sample offsets in units of s, in the keypoint frame
+        (``_ORI_Q``, ``_DESC_Q``).
     rot : (cos, sin) ndarrays (N,) or None
         Rotation of the sample grid (§4.2: the square region is oriented along the
         dominant orientation).
@@ -120,14 +121,13 @@ def _sample(maps: _HaarMaps, o_arr, h_arr, kx, ky, s, offx, offy, rot=None, out=
 
     One bilinear ``cv2.remap`` per (level, wavelet side) bucket and component.
     """
-    n, mm = kx.shape[0], offx.shape[0]
+    n, mm = kx.shape[0], q.shape[1]
     ws = maps.ws
     interp = _INTERP if interp is None else interp
     if out is None:
         out = (ws.rows(tag + "dx", n, (mm,)), ws.rows(tag + "dy", n, (mm,)))
     dxo, dyo = out
     key = o_arr * 4096 + h_arr
-    q = np.stack([np.ones(mm, np.float32), offx, offy]).astype(np.float32)  # (3, M)
     for kk, idx in _grouped(key):
         o, hsz = divmod(int(kk), 4096)
         dxm, dym, origin = maps.get(o, hsz)
@@ -168,12 +168,14 @@ _OI, _OJ = np.meshgrid(np.arange(-6, 7), np.arange(-6, 7))
 _OSEL = (_OI ** 2 + _OJ ** 2) <= 36
 _ORI_X = _OI[_OSEL].astype(np.float32)
 _ORI_Y = _OJ[_OSEL].astype(np.float32)
-_ORI_W = np.exp(-(_ORI_X ** 2 + _ORI_Y ** 2) / (2 * 2.0 ** 2)).astype(np.float32)
+_ORI_W = np.exp(-(_ORI_X ** 2 + _ORI_Y ** 2) / (2 * 2.0 ** 2))  # float64: bincount weights
+_ORI_Q = np.stack([np.ones_like(_ORI_X), _ORI_X, _ORI_Y]).astype(np.float32)
 
 # descriptor sample grid (§4.2): 20s window, 4x4 sub-regions of 5x5 samples spaced s,
 # Gaussian sigma 3.3s centred on the keypoint; row-major (y, then x) in the keypoint frame
 _DI = (np.arange(20, dtype=np.float32) - 9.5)
 _DESC_Y, _DESC_X = (a.ravel() for a in np.meshgrid(_DI, _DI, indexing="ij"))
+_DESC_Q = np.stack([np.ones_like(_DESC_X), _DESC_X, _DESC_Y]).astype(np.float32)
 _DESC_G = np.exp(-(_DESC_X ** 2 + _DESC_Y ** 2) / (2 * 3.3 ** 2)).astype(np.float32)
 _SUB = ((np.arange(400) // 20) // 5) * 4 + (np.arange(400) % 20) // 5
 _DESC_W = np.zeros((400, 16), np.float32)
@@ -195,27 +197,35 @@ def _orientation(maps: _HaarMaps, o: np.ndarray, hsz: np.ndarray, x: np.ndarray,
     if n == 0:
         return np.zeros(0)
     ws = maps.ws
-    dx, dy = _sample(maps, o, hsz, x, y, s, _ORI_X, _ORI_Y, tag="ori-", interp=_ORI_INTERP)
-    dx *= _ORI_W
-    dy *= _ORI_W
-    ang = cv2.phase(dx, dy, angleInDegrees=True, angle=ws.rows("ori-ang", n, dx.shape[1:]))
+    m = _ORI_Q.shape[1]
+    dx, dy = _sample(maps, o, hsz, x, y, s, _ORI_Q, tag="ori-", interp=_ORI_INTERP)
+    # angle bin of every response (the Gaussian weight does not change the angle)
+    ang = cv2.phase(dx, dy, angleInDegrees=True, angle=ws.rows("ori-ang", n, (m,)))
     ang *= np.float32(_ORI_BINS / 360.0)
-    b = ws.rows("ori-bin", n, dx.shape[1:], np.int32)
+    b = ws.rows("ori-bin", n, (m,), np.intp)
     np.copyto(b, ang, casting="unsafe")
-    b[b >= _ORI_BINS] = 0
-    b += (np.arange(n, dtype=np.int32) * _ORI_BINS)[:, None]
+    b[b >= _ORI_BINS] = 0  # phase() may return exactly 360
+    b += (np.arange(n, dtype=np.intp) * _ORI_BINS)[:, None]
     bf = b.ravel()
-    hist = np.bincount(bf, dx.ravel(), n * _ORI_BINS) + 1j * np.bincount(bf, dy.ravel(), n * _ORI_BINS)
-    hist = hist.reshape(n, _ORI_BINS)
+    # weighted histograms (float64 and intp as np.bincount wants them: no conversions)
+    wx = np.multiply(dx, _ORI_W, out=ws.rows("ori-wx", n, (m,), np.float64))
+    wy = np.multiply(dy, _ORI_W, out=ws.rows("ori-wy", n, (m,), np.float64))
     W = _ORI_WINDOW
-    c = np.empty((n, _ORI_BINS + W), np.complex128)
-    c[:, 0] = 0
-    np.cumsum(hist, axis=1, out=c[:, 1:_ORI_BINS + 1])
-    c[:, _ORI_BINS + 1:] = c[:, _ORI_BINS:_ORI_BINS + 1] + c[:, 1:W]
-    win = c[:, W:] - c[:, :_ORI_BINS]  # window starting at bin j: bins j .. j+W-1
-    best = np.argmax(win.real ** 2 + win.imag ** 2, axis=1)
-    v = win[np.arange(n), best]
-    a = np.degrees(np.arctan2(v.imag, v.real))
+    best_x = best_y = None
+    sums = []
+    for wv in (wx, wy):
+        hist = np.bincount(bf, wv.ravel(), n * _ORI_BINS).reshape(n, _ORI_BINS)
+        # circular running sum: win[:, j] = bins j .. j+W-1 (mod _ORI_BINS)
+        c = np.empty((n, _ORI_BINS + W))
+        c[:, 0] = 0.0
+        np.cumsum(hist, axis=1, out=c[:, 1:_ORI_BINS + 1])
+        c[:, _ORI_BINS + 1:] = c[:, _ORI_BINS:_ORI_BINS + 1] + c[:, 1:W]
+        sums.append(c[:, W:] - c[:, :_ORI_BINS])
+    win_x, win_y = sums
+    best = np.argmax(win_x * win_x + win_y * win_y, axis=1)
+    rows = np.arange(n)
+    best_x, best_y = win_x[rows, best], win_y[rows, best]
+    a = np.degrees(np.arctan2(best_y, best_x))
     a = np.where(a < 0, a + 360.0, a)
     return np.where(a >= 360.0, 0.0, a)
 
@@ -245,7 +255,7 @@ def _descriptors(maps: _HaarMaps, o: np.ndarray, hsz: np.ndarray, x: np.ndarray,
     if not extended:
         ws = maps.ws
         buf = ws.rows("desc-buf", 4 * n, (400,)).reshape(4, n, 400)
-        dx, dy = _sample(maps, o, hsz, x, y, s, _DESC_X, _DESC_Y, rot=(c, sn),
+        dx, dy = _sample(maps, o, hsz, x, y, s, _DESC_Q, rot=(c, sn),
                          out=(buf[0], buf[1]), tag="desc-")
         u, v = buf[2], buf[3]
         tmp = ws.rows("desc-tmp", n, (400,))
@@ -266,7 +276,7 @@ def _descriptors(maps: _HaarMaps, o: np.ndarray, hsz: np.ndarray, x: np.ndarray,
         d[:, :, 2] = sums[2]
         d[:, :, 3] = sums[3]
     else:
-        dx, dy = _sample(maps, o, hsz, x, y, s, _DESC_X, _DESC_Y, rot=(c, sn))
+        dx, dy = _sample(maps, o, hsz, x, y, s, _DESC_Q, rot=(c, sn))
         u = dx * c32 + dy * s32
         v = dy * c32 - dx * s32
         vneg = v < 0
@@ -294,10 +304,24 @@ def _descriptors(maps: _HaarMaps, o: np.ndarray, hsz: np.ndarray, x: np.ndarray,
 _BLOCK = 256
 
 
+def _segments(keys: np.ndarray, block: int) -> list[slice]:
+    """Contiguous runs of equal ``keys`` (sorted), cut into slices of at most ``block``:
+    each slice then needs one response map per sampling pass."""
+    n = keys.size
+    cuts = [0, *(np.flatnonzero(np.diff(keys)) + 1).tolist(), n] if n else [0]
+    out = []
+    for a, e in zip(cuts[:-1], cuts[1:], strict=True):
+        k = -(-(e - a) // block)  # pieces of nearly equal length
+        bounds = np.linspace(a, e, k + 1).round().astype(int).tolist()
+        out.extend(slice(p, q) for p, q in zip(bounds[:-1], bounds[1:], strict=True))
+    return out
+
+
 def _describe(maps: _HaarMaps, max_level: int, pts: _Points, upright: bool,
               extended: bool, orient_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Orientation (§4.1, unless ``upright``) and descriptors (§4.2) of keypoints sorted
-    by descriptor bucket; processed in blocks of ``_BLOCK`` keypoints.
+    by descriptor bucket; processed per bucket, in blocks of at most ``_BLOCK``
+    keypoints.
 
     Returns ``(angle float64 (N,), descriptors float32 (N, 64|128))``.
     """
@@ -308,8 +332,7 @@ def _describe(maps: _HaarMaps, max_level: int, pts: _Points, upright: bool,
     s = pts.size * (1.2 / 9.0)
     od, hd = _buckets(2.0 * s, max_level)
     oo, ho = _buckets(4.0 * s, max_level)
-    for a in range(0, n, _BLOCK):
-        b = slice(a, min(n, a + _BLOCK))
+    for b in _segments(od * 4096 + hd, _BLOCK):
         if not upright:
             angle[b] = _orientation(maps, oo[b], ho[b], pts.x[b], pts.y[b], s[b])
         if not orient_only:

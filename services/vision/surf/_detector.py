@@ -11,6 +11,8 @@ from ._common import _BT, _Points, _Workspace
 # Interpolated extrema whose offset exceeds this (in sample units, any of x, y, scale)
 # are rejected (§3.4, after Brown & Lowe 2002).
 _MAX_OFFSET = 1.0
+# The relative weight of Dxy in det (§3.2, eq. (4)): sqrt(0.81).
+_W_DXY = 0.9
 
 
 # ----------------------------------------------------------------------------------
@@ -37,7 +39,8 @@ def _hessian_layer(img: np.ndarray, L: int, dxx: np.ndarray, dyy: np.ndarray,
         around a one-pixel gap for Dxy (weights +1 / -1).
     dxx, dyy, dxy : ndarray float32 (h, w), filled in.
         Each box sum divided by the box's own area (as OpenCV does, which fixes what
-        ``hessian_threshold`` means). Borders replicate.
+        ``hessian_threshold`` means). Borders replicate. ``dxy`` carries the 0.9
+        weight of eq. (4) already (``0.9 * Dxy``).
     ws : scratch buffers.
     padded : (image padded by P on every side with replicated pixels, P) or None.
 
@@ -56,7 +59,7 @@ def _hessian_layer(img: np.ndarray, L: int, dxx: np.ndarray, dyy: np.ndarray,
         cv2.sepFilter2D(img, cv2.CV_32F, lob, box, dst=dxx, borderType=_BT)
         cv2.sepFilter2D(img, cv2.CV_32F, box, lob, dst=dyy, borderType=_BT)
         gxy = _lobes(l0, True) * np.float32(1.0 / l0)
-        cv2.sepFilter2D(img, cv2.CV_32F, gxy, gxy, dst=dxy, borderType=_BT)
+        cv2.sepFilter2D(img, cv2.CV_32F, gxy, gxy * np.float32(_W_DXY), dst=dxy, borderType=_BT)
         return
     imp, P = padded
     h, w = img.shape
@@ -78,15 +81,14 @@ def _hessian_layer(img: np.ndarray, L: int, dxx: np.ndarray, dyy: np.ndarray,
     lo_x, hi_x = slice(P - d, P - d + w), slice(P + d, P + d + w)
     cv2.add(b[lo, lo_x], b[hi, hi_x], dst=dxy)
     cv2.subtract(dxy, b[lo, hi_x], dst=dxy)
-    cv2.addWeighted(dxy, 1.0 / (l0 * l0), b[hi, lo_x], -1.0 / (l0 * l0), 0.0, dst=dxy)
+    cv2.addWeighted(dxy, _W_DXY / (l0 * l0), b[hi, lo_x], -_W_DXY / (l0 * l0), 0.0, dst=dxy)
 
 
-def _det(dxx: np.ndarray, dyy: np.ndarray, dxy: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``det = Dxx*Dyy - (0.9*Dxy)**2`` (§3.2, eq. (4)) into ``out``; float32. Clobbers
-    ``dxy``."""
-    cv2.multiply(dxy, dxy, dst=dxy)
-    cv2.multiply(dxx, dyy, dst=out)
-    cv2.scaleAdd(dxy, -0.81, out, dst=out)
+def _det(dxx: np.ndarray, dyy: np.ndarray, wdxy: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``det = Dxx*Dyy - (0.9*Dxy)**2`` (§3.2, eq. (4)) into ``out``, float32, in two
+    passes; ``wdxy`` is ``0.9 * Dxy`` (``_hessian_layer`` applies the weight)."""
+    cv2.multiply(wdxy, wdxy, dst=out, scale=-1.0)
+    cv2.accumulateProduct(dxx, dyy, out)
     return out
 
 
