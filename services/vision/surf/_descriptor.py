@@ -304,24 +304,10 @@ def _descriptors(maps: _HaarMaps, o: np.ndarray, hsz: np.ndarray, x: np.ndarray,
 _BLOCK = 256
 
 
-def _segments(keys: np.ndarray, block: int) -> list[slice]:
-    """Contiguous runs of equal ``keys`` (sorted), cut into slices of at most ``block``:
-    each slice then needs one response map per sampling pass."""
-    n = keys.size
-    cuts = [0, *(np.flatnonzero(np.diff(keys)) + 1).tolist(), n] if n else [0]
-    out = []
-    for a, e in zip(cuts[:-1], cuts[1:], strict=True):
-        k = -(-(e - a) // block)  # pieces of nearly equal length
-        bounds = np.linspace(a, e, k + 1).round().astype(int).tolist()
-        out.extend(slice(p, q) for p, q in zip(bounds[:-1], bounds[1:], strict=True))
-    return out
-
-
 def _describe(maps: _HaarMaps, max_level: int, pts: _Points, upright: bool,
               extended: bool, orient_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Orientation (§4.1, unless ``upright``) and descriptors (§4.2) of keypoints sorted
-    by descriptor bucket; processed per bucket, in blocks of at most ``_BLOCK``
-    keypoints.
+    by descriptor bucket; processed in blocks of ``_BLOCK`` keypoints.
 
     Returns ``(angle float64 (N,), descriptors float32 (N, 64|128))``.
     """
@@ -332,7 +318,7 @@ def _describe(maps: _HaarMaps, max_level: int, pts: _Points, upright: bool,
     s = pts.size * (1.2 / 9.0)
     od, hd = _buckets(2.0 * s, max_level)
     oo, ho = _buckets(4.0 * s, max_level)
-    for b in _segments(od * 4096 + hd, _BLOCK):
+    for b in (slice(a, min(n, a + _BLOCK)) for a in range(0, n, _BLOCK)):
         if not upright:
             angle[b] = _orientation(maps, oo[b], ho[b], pts.x[b], pts.y[b], s[b])
         if not orient_only:
