@@ -93,10 +93,14 @@ class VisionSettings:
                       maximum=0.99)
     min_inliers: int = _f(12, "", "Default minimum RANSAC inliers for a new model", minimum=4,
                           maximum=1000)
-    min_colour_score: float = _f(120.0, "0-255", "Default minimum mean back projection inside "
-                                 "the outline for a new model (an object scores about 170-200 "
-                                 "on its own model; the paper's white clip about 60-100 on the "
-                                 "yellow clip's)", minimum=0.0, maximum=255.0)
+    min_colour_score: float = _f(120.0, "0-255",
+                                 "Default minimum colour score for a new model: the mean back "
+                                 "projection inside the outline relative to the model's own "
+                                 "over its teaching box, which scores 200 (in the simulated "
+                                 "cell the yellow clip scores about 190-235 elsewhere, however "
+                                 "loose its box; the paper's white clip 0-40 on the yellow "
+                                 "clip's model)",
+                                 minimum=0.0, maximum=255.0)
     library_dir: str = _f("", "", "Model library folder (empty: the user data directory)")
     max_rate_hz: float = _f(10.0, "Hz", "At most this many identifications a second in the "
                             "console; vision and the camera pane share the CPU",

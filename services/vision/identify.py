@@ -1,6 +1,12 @@
 """Identify taught models in a frame: keypoints, k-NN ratio matching, RANSAC homography,
 outline checks, then hue–saturation back projection to confirm the colour (paper, III).
 
+The colour score of a candidate is 200 (``TAUGHT_SCORE``) x its mean back projection
+inside the outline divided by the model's self-score (its mean back projection over
+its own teaching box): 200 means as much agreement with the model as the taught box
+had, whatever bin is the model's peak and however loosely the box was drawn
+(:func:`services.vision.histogram.colour_model`).
+
 The frame's keypoints, descriptors and H–S bin image are computed once per frame and
 shared by every model, so five models cost little more than one: per model there is
 only a k-NN match against its (cached) descriptors, a homography per instance and a
@@ -36,7 +42,12 @@ from services.vision.features import (
     RatioMatcher,
     detect_features,
 )
-from services.vision.histogram import back_project_bins, back_projection_lut, hs_bin_index
+from services.vision.histogram import (
+    TAUGHT_SCORE,
+    back_project_bins,
+    back_projection_lut,
+    hs_bin_index,
+)
 from services.vision.models import CROP_PAD_PX, Model
 from services.vision.results import Detection, Identification, Rejection, StageTimings
 
@@ -166,6 +177,8 @@ class _ModelEntry:
         self.features = detect_features(model.crop, detector, pad=CROP_PAD_PX)
         self.matcher = RatioMatcher(self.features.descriptors, norm=_norm_of(self.features))
         self.lut = back_projection_lut(model.histogram)
+        # colour score = TAUGHT_SCORE x mean back projection / the model's own over its crop
+        self.colour_scale = TAUGHT_SCORE / model.colour_self_score
         h, w = model.crop.shape[:2]
         self.size = (w, h)
         self.corners = _crop_corners(w, h)
@@ -364,7 +377,8 @@ class Identifier:
                 keep[idx[inl]] = False
                 continue
             t2 = time.perf_counter()
-            score = fr.colour_score(e.lut, corners) if self.check_colour else None
+            score = fr.colour_score(e.lut, corners) * e.colour_scale \
+                if self.check_colour else None
             col_ms = (time.perf_counter() - t2) * 1e3
             col_total += col_ms
             if score is not None and score < thr.min_colour_score:
@@ -414,7 +428,10 @@ class _Frame:
         return self._bins
 
     def colour_score(self, lut: np.ndarray, corners: np.ndarray) -> float:
-        """Mean back projection over the outline's pixels that lie in the frame."""
+        """Mean back projection (0–255) over the outline's pixels that lie in the frame.
+
+        The caller divides it by the model's self-score (see
+        :func:`services.vision.histogram.colour_model`)."""
         h, w = self.frame.shape[:2]
         x0, y0 = np.floor(corners.min(0)).astype(int)
         x1, y1 = np.ceil(corners.max(0)).astype(int) + 1

@@ -2,8 +2,14 @@
 
 A :class:`Model` is what the operator taught: the crop (kept as a PNG), the region of
 interest it was cut from, the name, the creation time, the detector settings, the
-16 x 16 hue–saturation histogram (paper, III-B), per-model thresholds and the grip
-force the pick sequence uses.
+16 x 16 hue–saturation histogram of the object with the background around the box
+taken out (paper, III-B; :func:`services.vision.histogram.colour_model`), its
+colour self-score, per-model thresholds and the grip force the pick sequence uses.
+
+Models written by the first version (``"format": "gripsight-model/1"``) have no
+colour section: their histogram is the whole box's (no background was taken out)
+and their self-score is derived from the stored crop when they are loaded;
+:attr:`Model.background_share` is None for them.
 
 The :class:`ModelLibrary` keeps one folder per model under a root (by default
 ``services.paths.library_dir()``)::
@@ -40,7 +46,18 @@ from services.vision.features import (
     Features,
     detect_features,
 )
-from services.vision.histogram import HUE_BINS, SAT_BINS, histogram_image, hs_histogram
+from services.vision.histogram import (
+    HUE_BINS,
+    SAT_BINS,
+    TAUGHT_SCORE,
+    ColourModel,
+    HistogramError,
+    back_projection_lut,
+    colour_model,
+    histogram_image,
+    hs_bin_index,
+    mean_back_projection,
+)
 
 __all__ = [
     "VisionInputError",
@@ -61,9 +78,12 @@ __all__ = [
     "teach",
     "KEYPOINTS_PER_INLIER",
     "CROP_PAD_PX",
+    "MIN_OBJECT_SHARE_WARN",
 ]
 
-FORMAT = "gripsight-model/1"
+FORMAT = "gripsight-model/2"
+#: The first format: no colour section (histogram of the whole box, no self-score).
+FORMAT_V1 = "gripsight-model/1"
 META_FILE = "model.json"
 CROP_FILE = "crop.png"
 # A crop must offer this many keypoints per required inlier: RANSAC keeps only a part
@@ -162,7 +182,19 @@ def check_roi(roi: Any, image_shape: tuple[int, ...]) -> tuple[int, int, int, in
 
 @dataclass(frozen=True)
 class Thresholds:
-    """Per-model acceptance thresholds (defaults: ``settings.vision``)."""
+    """Per-model acceptance thresholds (defaults: ``settings.vision``).
+
+    Attributes
+    ----------
+    min_inliers : int
+        Fewest RANSAC inliers, >= 4.
+    min_colour_score : float
+        Lowest colour score, 0–255: 200 x the mean back projection inside the outline /
+        the model's self-score (200 = as much colour agreement as the taught box had
+        with its own model; :data:`services.vision.histogram.TAUGHT_SCORE`).
+    ratio : float
+        Lowe's ratio for the k-NN matches, (0, 1).
+    """
 
     min_inliers: int = 12
     min_colour_score: float = 120.0
@@ -210,12 +242,23 @@ class Model:
     detector : DetectorSettings
         The detector the model was taught with.
     histogram : (16, 16) float64
-        Hue–saturation probabilities of the crop (sum 1), read-only.
+        Hue–saturation probabilities of the object (sum 1), read-only: the crop's with
+        the background around the box taken out (the whole crop's for a model taught
+        by the first version, or when the object has its surroundings' colours).
     n_keypoints : int
         Keypoints the detector found on the crop at teaching.
     thresholds : Thresholds
     grip_force_n : float
         Grip force for this object, newtons.
+    background_share : float or None
+        Share of the crop's pixels estimated to be background at teaching, [0, 1], and
+        taken out of ``histogram``; None when no background was taken out (a
+        first-version model, no room for a ring around the box, or an object with its
+        surroundings' colours).
+    colour_self_score : float
+        Derived, not passed: the mean back projection of ``histogram`` over the crop,
+        0–255; a region's colour score is ``TAUGHT_SCORE`` (200) x its mean back
+        projection / this.
     """
 
     name: str
@@ -227,6 +270,8 @@ class Model:
     n_keypoints: int
     thresholds: Thresholds = field(default_factory=Thresholds)
     grip_force_n: float = 8.0
+    background_share: float | None = None
+    colour_self_score: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "name", check_name(self.name))
@@ -241,10 +286,25 @@ class Model:
         if not (math.isfinite(self.grip_force_n) and self.grip_force_n > 0):
             raise VisionInputError(f"grip_force_n must be a positive number, got "
                                    f"{self.grip_force_n!r}")
+        bs = self.background_share
+        if bs is not None and (isinstance(bs, bool) or not isinstance(bs, (int, float))
+                               or not math.isfinite(bs) or not 0 <= bs <= 1):
+            raise VisionInputError(f"background_share must be in [0, 1] or None, got {bs!r}")
         object.__setattr__(self, "crop", _readonly(c))
         object.__setattr__(self, "histogram", _readonly(h / h.sum()))
         object.__setattr__(self, "roi", tuple(int(v) for v in self.roi))
         object.__setattr__(self, "grip_force_n", float(self.grip_force_n))
+        object.__setattr__(self, "background_share", None if bs is None else float(bs))
+        # Derived from the crop, so a first-version model (no stored self-score) gets
+        # the same as one taught now from the same crop and histogram.
+        self_score = mean_back_projection(hs_bin_index(self.crop),
+                                          back_projection_lut(self.histogram))
+        if self_score <= 0:
+            raise VisionInputError(
+                f"the histogram of model {self.name!r} gives its own crop a mean back "
+                "projection of 0 (none of the crop's colours is in it), so no colour "
+                "score can be normalised by it; re-teach the model")
+        object.__setattr__(self, "colour_self_score", self_score)
 
     def metadata(self) -> dict[str, Any]:
         """The JSON metadata written to ``model.json``."""
@@ -263,7 +323,21 @@ class Model:
                           "sat_range": [0, 256], "rows": "hue", "columns": "saturation",
                           "values": [[round(float(v), 6) for v in row]
                                      for row in self.histogram]},
+            "colour": {
+                "background_share": None if self.background_share is None
+                else round(self.background_share, 4),
+                "background_removed": self.background_share is not None,
+                # derived again from the crop when read; written for the reader's sake
+                "self_score": round(self.colour_self_score, 3),
+                "score": f"{TAUGHT_SCORE:.0f} x mean back projection in the outline / "
+                         "self_score",
+            },
         }
+
+
+#: Below this share of object pixels the teach preview warns that the box is mostly
+#: background (the colour is then learnt from few pixels).
+MIN_OBJECT_SHARE_WARN = 0.2
 
 
 @dataclass(frozen=True)
@@ -276,10 +350,17 @@ class TeachPreview:
     roi : (x, y, w, h)
     keypoints : Features
         Keypoints of the crop (crop coordinates).
+    colour : ColourModel
+        The object's colour model and its self-check (background share, the ring's
+        score against it).
     histogram : (16, 16) float64
+        ``colour.histogram``: the object's, background taken out.
     histogram_image : (192, 192, 3) uint8
         The histogram drawn by :func:`services.vision.histogram.histogram_image`.
     detector : DetectorSettings
+    min_keypoints : int
+    min_colour_score : float
+        The threshold the model will be saved with.
     enough_keypoints : bool
         Whether the crop has the keypoints needed to identify it later.
     """
@@ -287,34 +368,74 @@ class TeachPreview:
     crop: np.ndarray = field(repr=False)
     roi: tuple[int, int, int, int]
     keypoints: Features = field(repr=False)
-    histogram: np.ndarray = field(repr=False)
+    colour: ColourModel = field(repr=False)
     histogram_image: np.ndarray = field(repr=False)
     detector: DetectorSettings
     min_keypoints: int
+    min_colour_score: float = Thresholds().min_colour_score
+
+    @property
+    def histogram(self) -> np.ndarray:
+        return self.colour.histogram
 
     @property
     def enough_keypoints(self) -> bool:
         return len(self.keypoints) >= self.min_keypoints
 
+    def colour_problems(self) -> tuple[str, ...]:
+        """Why the colour check may not separate this object later (empty if fine).
+
+        Warnings, not refusals: the keypoints still identify the object, and its
+        threshold can be set per model.
+        """
+        c, out = self.colour, []
+        if c.background_like:
+            share = 100 * (c.background_share or 1.0)
+            out.append(
+                f"The box has the colours of its surroundings (about {share:.0f} % of it "
+                "matches the ring around it): either it lies inside a larger object "
+                "(drag it around the whole object) or the object has its background's "
+                "colours, and the colour check cannot tell it from its background (teach "
+                "it on another background, or set its min colour score to 0 to rely on "
+                "the keypoints alone).")
+        elif c.ring_score is not None and c.ring_score >= 0.5 * self.min_colour_score:
+            out.append(
+                f"The surroundings score {c.ring_score:.0f} against this colour model "
+                f"(the taught box {TAUGHT_SCORE:.0f}, min colour "
+                f"{self.min_colour_score:.0f}): either the box cuts through the object "
+                "(drag it around the whole object) or the background has the object's "
+                "colours and could pass the colour check (teach it on another "
+                "background, or raise its min colour score).")
+        if not c.background_like and c.object_share < MIN_OBJECT_SHARE_WARN:
+            out.append(
+                f"The box is mostly background (the object about {100 * c.object_share:.0f} "
+                "% of it): its colour is learnt from few pixels. Drag the box closer "
+                "around the object.")
+        return tuple(out)
+
 
 def teach_preview(image: np.ndarray, roi, *, detector: DetectorSettings,
                   thresholds: Thresholds | None = None) -> TeachPreview:
-    """Cut the crop, find its keypoints and its H–S histogram (for a teach preview).
+    """Cut the crop, find its keypoints and its colour model (for a teach preview).
 
     Parameters
     ----------
     image : (H, W, 3) uint8
-        The BGR frame the operator drew the box on.
+        The BGR frame the operator drew the box on (the ring around the box gives the
+        background, :func:`services.vision.histogram.colour_model`).
     roi : (x, y, w, h)
         Pixels, wholly inside the image.
     detector : DetectorSettings, keyword-only
     thresholds : Thresholds, optional
-        Sets the keypoints needed (``2 x min_inliers``).
+        Sets the keypoints needed (``2 x min_inliers``) and the colour threshold the
+        self-check compares with.
 
     Raises
     ------
     RoiError
         Empty or outside the image.
+    VisionInputError
+        Not an (H, W, 3) uint8 image.
     """
     if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3 \
             or image.shape[2] != 3:
@@ -323,10 +444,14 @@ def teach_preview(image: np.ndarray, roi, *, detector: DetectorSettings,
     x, y, w, h = check_roi(roi, image.shape)
     crop = _readonly(image[y:y + h, x:x + w])
     kps = detect_features(crop, detector.create(), pad=CROP_PAD_PX)
-    hist = hs_histogram(crop)
+    try:
+        colour = colour_model(image, (x, y, w, h))
+    except HistogramError as exc:  # check_roi passed, so only an unforeseen case
+        raise VisionInputError(f"colour model of the box {x},{y},{w},{h}: {exc}") from None
     thr = thresholds or Thresholds()
-    return TeachPreview(crop, (x, y, w, h), kps, _readonly(hist), histogram_image(hist),
-                        detector, KEYPOINTS_PER_INLIER * thr.min_inliers)
+    return TeachPreview(crop, (x, y, w, h), kps, colour, histogram_image(colour.histogram),
+                        detector, KEYPOINTS_PER_INLIER * thr.min_inliers,
+                        thr.min_colour_score)
 
 
 def _now() -> str:
@@ -366,7 +491,9 @@ def teach(image: np.ndarray, roi, *, name: str, detector: DetectorSettings,
             f"({KEYPOINTS_PER_INLIER} x min_inliers {thr.min_inliers}): choose a larger or "
             "more textured region")
     return Model(name, p.crop, p.roi, created or _now(), detector, p.histogram,
-                 len(p.keypoints), thr, grip_force_n)
+                 len(p.keypoints), thr, grip_force_n,
+                 background_share=None if p.colour.background_like
+                 else p.colour.background_share)
 
 
 def _folder_slug(name: str) -> str:
@@ -383,8 +510,12 @@ def _model_from_folder(folder: Path) -> Model:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ModelFileError(f"{meta_path}: not readable JSON ({exc})") from None
     try:
-        if meta.get("format") != FORMAT:
-            raise ValueError(f"format {meta.get('format')!r}, expected {FORMAT!r}")
+        fmt = meta.get("format")
+        if fmt not in (FORMAT, FORMAT_V1):
+            raise ValueError(f"format {fmt!r}, expected {FORMAT!r} or {FORMAT_V1!r}")
+        # A first-version model has no colour section: its histogram is the whole
+        # box's and its self-score is derived from the crop (Model.__post_init__).
+        share = None if fmt == FORMAT_V1 else meta["colour"]["background_share"]
         crop_path = folder / str(meta["crop"]["file"])
         try:
             crop = read_image(crop_path)
@@ -401,7 +532,8 @@ def _model_from_folder(folder: Path) -> Model:
             histogram=np.asarray(meta["histogram"]["values"], dtype=np.float64),
             n_keypoints=int(meta["keypoints"]),
             thresholds=Thresholds(thr["min_inliers"], thr["min_colour_score"], thr["ratio"]),
-            grip_force_n=float(meta["grip_force_n"]))
+            grip_force_n=float(meta["grip_force_n"]),
+            background_share=None if share is None else float(share))
     except ModelFileError:
         raise
     except (KeyError, TypeError, ValueError, AttributeError) as exc:

@@ -67,7 +67,9 @@ class Detection:
     inlier_ratio : float
         ``inliers / n_matches`` (0 when there were no matches).
     colour_score : float or None
-        Mean back projection inside the outline, 0–255; None when not reached.
+        Mean back projection inside the outline relative to the model's own over its
+        teaching box, which scores 200 (``histogram.TAUGHT_SCORE``); None when not
+        reached.
     corners : (4, 2) float64 or None
         The model crop's outline in the frame (top-left, top-right, bottom-right,
         bottom-left of the crop), pixels; None when no homography was estimated.

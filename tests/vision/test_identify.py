@@ -165,11 +165,13 @@ def test_results_carry_overlay_data_and_are_read_only(identifier, yellow):
         assert not a.flags.writeable
     np.testing.assert_array_equal(res.back_projections["yellow"],
                                   back_project(frame, yellow.histogram))
-    # The colour score is the mean back projection over the outline's pixels.
+    # The colour score is the mean back projection over the outline's pixels, relative
+    # to the model's own over its crop (200 = as the taught box).
     mask = np.zeros(frame.shape[:2], np.uint8)
     cv2.fillConvexPoly(mask, np.round(det.corners * 16).astype(np.int32), 1, cv2.LINE_8, shift=4)
     bp = back_project(frame, yellow.histogram)
-    assert det.colour_score == pytest.approx(bp[mask > 0].mean(), abs=1e-6)
+    assert det.colour_score == pytest.approx(200 * bp[mask > 0].mean() / yellow.colour_self_score,
+                                             abs=1e-6)
     t = det.timings
     assert min(t.detect_ms, t.match_ms, t.homography_ms, t.colour_ms) > 0
     assert res.timings.total_ms >= t.total_ms

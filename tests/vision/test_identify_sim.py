@@ -5,10 +5,15 @@ face), then identified in 50 seeded scenes where both clips and three distractor
 at random positions and yaws (0-360 deg). With the colour check the yellow clip must
 be accepted in >= 98 % of the scenes and the white clip never; with geometry alone
 (SURF matching + homography, no back projection) the white clip is accepted too.
+
+The same holds when the clip is taught from a loose box around it turned 20-45 deg
+(the table in the box's corners): the colour score is relative to the model's own over
+its teaching box, and the background around the box is taken out of the model.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
@@ -17,6 +22,7 @@ import pytest
 
 from services.sim.render import Renderer, project_point
 from services.sim.world import World, default_intrinsics, home_camera_pose
+from services.vision.histogram import hs_histogram
 from services.vision.identify import DEFAULT_DETECTOR, Identifier
 from services.vision.models import teach
 from services.vision.results import Rejection
@@ -123,3 +129,73 @@ def test_yellow_clip_accepted_white_clip_never(cell, taught):
     # The paper's point: SURF alone confuses the clips (same print, different colour).
     assert counts["geo_white"] >= N_SCENES // 2, report
     assert np.median(angle_errors) < 2.0 and np.max(angle_errors) < 6.0, report
+
+
+# -- loose teaching boxes (issue 3): a box the way an operator drags it ------------------
+
+N_LOOSE = 24
+
+
+def _teach_loose(cell, seed: int):
+    """Teach the yellow clip, turned 20-45 deg, from a box 20-40 % larger than its
+    top face's bounding box (so the table shows in the box's corners)."""
+    intr, t_cam, renderer = cell
+    rng = np.random.default_rng(seed)
+    yaw = float(rng.uniform(20.0, 45.0) * rng.choice([-1.0, 1.0]))
+    grow = float(rng.uniform(0.2, 0.4))
+    world = World.random(0)
+    for name in [o.name for o in world.objects if o.name != "yellow_clip"]:
+        world.remove(name)
+    world.place("yellow_clip", float(rng.uniform(430.0, 455.0)), float(rng.uniform(35.0, 95.0)),
+                yaw)
+    clip = world.get("yellow_clip")
+    hw, hl = clip.width_mm / 2, clip.length_mm / 2
+    face = _top_face_px(intr, t_cam, world, clip, [(-hw, -hl), (hw, -hl), (hw, hl), (-hw, hl)])
+    lo, hi = face.min(0), face.max(0)
+    centre, half = (lo + hi) / 2, (hi - lo) / 2 * (1.0 + grow)
+    x0, y0 = np.floor(centre - half).astype(int)
+    x1, y1 = np.ceil(centre + half).astype(int)
+    roi = (int(x0), int(y0), int(x1 - x0), int(y1 - y0))
+    model = teach(renderer.render(world, t_cam), roi, name="yellow_clip",
+                  detector=DEFAULT_DETECTOR)
+    return model, {"yaw": yaw, "grow": grow, "roi": roi}
+
+
+@pytest.mark.slow
+def test_loose_teaching_box_still_accepts_yellow_and_rejects_white(cell):
+    """The colour score does not depend on how the box was drawn: taught from a loose
+    box, the yellow clip is accepted and the white clip rejected in the same scenes.
+    For contrast, the whole box's histogram (no background taken out, as a model of
+    the first version) lets the white clip through: the table in the box's corners
+    becomes part of the 'object colour' and the white clip's outline has it too."""
+    intr, t_cam, renderer = cell
+    cv2.setNumThreads(1)
+    yellow, white, other, plain_white, rows = [], [], 0, 0, []
+    for k in range(N_LOOSE):
+        model, spec = _teach_loose(cell, 500 + k)
+        plain = dataclasses.replace(model, histogram=hs_histogram(model.crop),
+                                    background_share=None)
+        world = World.random(2000 + k)
+        frame = renderer.render(world, t_cam)
+        truth = {n: _top_face_px(intr, t_cam, world, world.get(n), [(0.0, 0.0)])[0]
+                 for n in ("yellow_clip", "white_clip")}
+        res = Identifier([model], detector=DEFAULT_DETECTOR).identify(frame)
+        scores = {n: [round(d.colour_score) for d in res.detections
+                      if d.colour_score is not None and _near(d, truth[n])]
+                  for n in truth}
+        yellow.append(any(_near(d, truth["yellow_clip"]) for d in res.accepted))
+        white.append(any(_near(d, truth["white_clip"]) for d in res.accepted))
+        other += sum(not _near(d, truth["yellow_clip"]) and not _near(d, truth["white_clip"])
+                     for d in res.accepted)
+        res_plain = Identifier([plain], detector=DEFAULT_DETECTOR).identify(frame)
+        plain_white += any(_near(d, truth["white_clip"]) for d in res_plain.accepted)
+        rows.append((k, round(spec["yaw"]), round(100 * spec["grow"]),
+                     round(100 * model.background_share), scores["yellow_clip"],
+                     scores["white_clip"]))
+    report = (f"{N_LOOSE} loose boxes: yellow accepted {sum(yellow)}/{N_LOOSE}, white accepted "
+              f"{sum(white)}/{N_LOOSE}, other accepted {other}; whole-box histogram: white accepted {plain_white}/"
+              f"{N_LOOSE}; (k, yaw deg, box +%, background %, yellow scores, white scores): "
+              f"{rows}")
+    print("\n" + report)
+    assert all(yellow) and not any(white) and other == 0, report
+    assert plain_white >= N_LOOSE // 2, report

@@ -5,16 +5,20 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import cv2
 import numpy as np
 import pytest
 
 from services import paths
 from services.settings import Settings
 from services.vision.features import DetectorSettings
+from services.vision.histogram import back_project, hs_histogram
+from services.vision.identify import Identifier
 from services.vision.models import (
     ImageReadError,
     Model,
     ModelExistsError,
+    ModelFileError,
     ModelLibrary,
     ModelNameError,
     ModelNotFoundError,
@@ -38,8 +42,8 @@ def teach_image():
     return synthetic.scene([(patch, (319.5, 239.5), 0.0)], seed=5)
 
 
-def _model(img, name="yellow", **kw):
-    return teach(img, ROI, name=name, detector=SIFT, **kw)
+def _model(teach_image, name="yellow", **kw):
+    return teach(teach_image, ROI, name=name, detector=SIFT, **kw)
 
 
 def test_teach_keeps_crop_roi_histogram_and_settings(teach_image):
@@ -212,3 +216,144 @@ def test_model_validates_its_fields(teach_image):
     with pytest.raises(VisionInputError, match="crop"):
         dataclasses.replace(m, crop=np.zeros((4, 4), np.uint8))
     assert isinstance(m, Model)
+
+
+# -- the colour model: background out, self-score, the first format -----------------------
+
+def _two_clips(seed=11):
+    return synthetic.scene([(synthetic.tint(synthetic.print_pattern(1), synthetic.YELLOW),
+                             (170, 300), 33.0),
+                            (synthetic.tint(synthetic.print_pattern(1), synthetic.WHITE),
+                             (470, 160), 210.0)], seed=seed)
+
+
+def _scores(model, frame):
+    res = Identifier([model], detector=SIFT).identify(frame)
+    near = {"yellow": (170, 300), "white": (470, 160)}
+    return {k: [(d.accepted, round(d.colour_score)) for d in res.detections
+                if d.colour_score is not None and np.hypot(*(d.centre - xy)) < 3]
+            for k, xy in near.items()}
+
+
+def test_a_loose_box_takes_the_table_out_and_scores_the_clip_as_a_tight_one(tmp_path):
+    # the patch turned 30 deg, boxed 30 % larger than its bounding box
+    img = synthetic.scene([(synthetic.tint(synthetic.print_pattern(1), synthetic.YELLOW),
+                            (320, 240), 30.0)], seed=5)
+    loose = teach(img, (205, 160, 230, 160), name="loose", detector=SIFT)
+    tight = _model(teach_image=synthetic.scene(
+        [(synthetic.tint(synthetic.print_pattern(1), synthetic.YELLOW), (319.5, 239.5), 0.0)],
+        seed=5), name="tight")
+    assert loose.background_share > 0.4 and tight.background_share < 0.2
+    # the self-score is the model's mean back projection over its own crop
+    bp = back_project(loose.crop, loose.histogram)
+    assert loose.colour_self_score == pytest.approx(bp.mean())
+    frame = _two_clips()
+    for m in (loose, tight):
+        s = _scores(m, frame)
+        assert len(s["yellow"]) == 1 and s["yellow"][0][0], (m.name, s)
+        assert 185 <= s["yellow"][0][1] <= 225, (m.name, s)
+        assert s["white"] and not any(a for a, _ in s["white"]), (m.name, s)
+        assert max(v for _, v in s["white"]) < 20, (m.name, s)
+    # for contrast, the whole loose box's histogram lets the white clip in (the table
+    # in its corners is in the white clip's outline too)
+    plain = dataclasses.replace(loose, histogram=hs_histogram(loose.crop), background_share=None)
+    assert any(a for a, _ in _scores(plain, frame)["white"])
+    # stored and read back: the share and the self-score survive
+    lib = ModelLibrary(tmp_path)
+    folder = lib.add(loose)
+    meta = json.loads((folder / "model.json").read_text())
+    assert meta["format"] == "gripsight-model/2"
+    assert meta["colour"]["background_share"] == pytest.approx(loose.background_share, abs=1e-4)
+    back = lib.get("loose")
+    assert back.background_share == pytest.approx(loose.background_share, abs=1e-4)
+    assert back.colour_self_score == pytest.approx(loose.colour_self_score, rel=1e-3)
+
+
+def _write_first_version(folder, crop, *, name, roi, thresholds):
+    """A model folder exactly as the first version wrote it: crop.png and a model.json
+    with ``"format": "gripsight-model/1"`` and no colour section; its histogram is the
+    whole crop's."""
+    folder.mkdir(parents=True)
+    assert cv2.imwrite(str(folder / "crop.png"), crop)
+    hist = hs_histogram(crop)
+    meta = {
+        "format": "gripsight-model/1", "name": name, "created": "2026-11-30T09:12:00+00:00",
+        "roi": list(roi), "crop": {"file": "crop.png", "width": crop.shape[1],
+                                   "height": crop.shape[0]},
+        "detector": SIFT.as_dict(), "keypoints": 90, "thresholds": thresholds,
+        "grip_force_n": 6.0,
+        "histogram": {"hue_bins": 16, "hue_range": [0, 180], "sat_bins": 16,
+                      "sat_range": [0, 256], "rows": "hue", "columns": "saturation",
+                      "values": [[round(float(v), 6) for v in row] for row in hist]},
+    }
+    (folder / "model.json").write_text(json.dumps(meta, indent=2))
+    return hist
+
+
+def test_a_first_version_model_loads_and_identifies(teach_image, tmp_path):
+    x, y, w, h = ROI
+    crop = teach_image[y:y + h, x:x + w]
+    thr = {"min_inliers": 12, "min_colour_score": 120.0, "ratio": 0.75}
+    hist = _write_first_version(tmp_path / "yellow", crop, name="yellow", roi=ROI,
+                                thresholds=thr)
+    (old,), problems = ModelLibrary(tmp_path).load()
+    assert problems == []
+    assert old.background_share is None                 # no background was taken out
+    np.testing.assert_allclose(old.histogram, hist, atol=1e-5)
+    # the self-score is derived from the stored crop
+    assert old.colour_self_score == pytest.approx(back_project(crop, hist).mean(), rel=1e-3)
+    s = _scores(old, _two_clips())
+    assert s["yellow"] and s["yellow"][0][0] and s["yellow"][0][1] > 185, s
+    assert s["white"] and not any(a for a, _ in s["white"]), s
+    # a threshold edit rewrites it in the current format, saying nothing was taken out
+    lib = ModelLibrary(tmp_path)
+    lib.save(dataclasses.replace(old, thresholds=Thresholds(12, 130.0, 0.75)))
+    meta = json.loads((tmp_path / "yellow" / "model.json").read_text())
+    assert meta["format"] == "gripsight-model/2"
+    assert meta["colour"]["background_share"] is None
+    assert meta["colour"]["background_removed"] is False
+    again = lib.get("yellow")
+    assert again.background_share is None and again.thresholds.min_colour_score == 130.0
+    np.testing.assert_allclose(again.histogram, hist, atol=1e-5)
+
+
+def test_bad_colour_fields_and_formats_are_typed_errors(teach_image, tmp_path):
+    m = _model(teach_image)
+    for share in (-0.1, 1.5, float("nan"), "half", True):
+        with pytest.raises(VisionInputError, match="background_share"):
+            dataclasses.replace(m, background_share=share)
+    # a histogram that holds none of the crop's colours cannot normalise a score
+    blue = np.zeros((16, 16))
+    blue[11, 15] = 1.0
+    with pytest.raises(VisionInputError, match="mean back projection of 0"):
+        dataclasses.replace(m, histogram=blue)
+    lib = ModelLibrary(tmp_path)
+    for name, edit, match in (("f", lambda d: d.update(format="gripsight-model/9"), "format"),
+                              ("c", lambda d: d.pop("colour"), "missing field 'colour'")):
+        folder = lib.add(_model(teach_image, name=name))
+        meta = json.loads((folder / "model.json").read_text())
+        edit(meta)
+        (folder / "model.json").write_text(json.dumps(meta))
+        with pytest.raises(ModelFileError, match=match):
+            lib.get(name)
+
+
+def test_preview_colour_self_check_warns_about_background(teach_image):
+    fine = teach_preview(teach_image, ROI, detector=SIFT)
+    assert fine.colour_problems() == () and fine.colour.ring_score < 20
+    # plain table: its colours are those around it
+    flat = teach_preview(teach_image, (10, 10, 120, 80), detector=SIFT)
+    assert flat.colour.background_like
+    assert "colours of its surroundings" in flat.colour_problems()[0]
+    # a box with nearly six times the patch's area: mostly background
+    loose = teach_preview(teach_image, (150, 140, 340, 200), detector=SIFT)
+    assert loose.colour.object_share < 0.2
+    assert any("mostly background" in p for p in loose.colour_problems())
+    # a box inside the patch: the ring around it is mostly patch, or all of it
+    cut = teach_preview(teach_image, (260, 210, 120, 60), detector=SIFT)
+    assert cut.colour.ring_score > 60
+    assert any("cuts through the object" in p for p in cut.colour_problems()), \
+        cut.colour_problems()
+    inside = teach_preview(teach_image, (285, 220, 70, 40), detector=SIFT)
+    assert inside.colour.background_like
+    assert any("inside a larger object" in p for p in inside.colour_problems())
