@@ -1,10 +1,14 @@
 """The teach dialog: preview the box the operator dragged, name it, save it as a model.
 
-It shows the crop with its keypoints and their count, and the crop's hue–saturation
-histogram (paper, III-B). Save stays disabled, and the dialog says why, while the box
-is empty, has too few keypoints to be identified later, or the name is unusable. For a
-re-teach the name is fixed and the new crop replaces the model's (its thresholds and
-grip force are kept).
+It shows the crop with its keypoints and their count, the object's hue–saturation
+histogram (paper, III-B; the background around the box taken out) and the colour
+self-check: how much of the box was taken as background, the colour score the taught
+box gets on its own model and what its surroundings would score, with a warning when
+the box is mostly background or the object has its surroundings' colours (the colour
+check could not separate it later). Save stays disabled, and the dialog says why,
+while the box is empty, has too few keypoints to be identified later, or the name is
+unusable; colour warnings do not block it. For a re-teach the name is fixed and the
+new crop replaces the model's (its thresholds and grip force are kept).
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from services.vision.features import DetectorError, DetectorSettings
+from services.vision.histogram import TAUGHT_SCORE
 from services.vision.models import (
     Model,
     ModelLibrary,
@@ -79,6 +84,19 @@ class TeachDialog(QtWidgets.QDialog):
         self.count_label = QtWidgets.QLabel()
         self.count_label.setObjectName("teach_keypoints")
         self.histogram = HistogramView()
+        self.colour_label = QtWidgets.QLabel()
+        self.colour_label.setObjectName("teach_colour")
+        self.colour_label.setWordWrap(True)
+        self.colour_label.setToolTip(
+            f"Colour scores are relative to the model's own: the taught box scores "
+            f"{TAUGHT_SCORE:.0f}, a region with half its colour agreement "
+            f"{TAUGHT_SCORE / 2:.0f}. The background is estimated from a ring around the "
+            "box and taken out of the colour model.")
+        self.colour_warning = QtWidgets.QLabel()
+        self.colour_warning.setObjectName("teach_colour_warning")
+        self.colour_warning.setWordWrap(True)
+        self.colour_warning.setStyleSheet("color:#e0a030;")
+        self.colour_warning.hide()
         self.name_edit = QtWidgets.QLineEdit()
         self.name_edit.setObjectName("teach_name")
         self.name_edit.setPlaceholderText("object name, e.g. yellow clip")
@@ -112,6 +130,8 @@ class TeachDialog(QtWidgets.QDialog):
         lay = QtWidgets.QVBoxLayout(self)
         lay.addLayout(pictures, 1)
         lay.addWidget(info)
+        lay.addWidget(self.colour_label)
+        lay.addWidget(self.colour_warning)
         lay.addLayout(form)
         lay.addWidget(self.message)
         lay.addWidget(self.buttons)
@@ -131,6 +151,8 @@ class TeachDialog(QtWidgets.QDialog):
             self.count_label.setText("no preview")
             self.histogram.set_image(None)
             self.crop_label.setText("—")
+            self.colour_label.setText("")
+            self.colour_warning.hide()
             self._problem = f"Cannot teach this box: {exc}"
             return
         p = self.preview
@@ -138,10 +160,30 @@ class TeachDialog(QtWidgets.QDialog):
         self.count_label.setText(f"{n} keypoints (at least {p.min_keypoints} needed)")
         self.crop_label.setPixmap(self._crop_with_keypoints(p))
         self.histogram.set_image(p.histogram_image)
+        self.colour_label.setText(self._colour_text(p))
+        warnings = p.colour_problems()
+        self.colour_warning.setText("\n".join(warnings))
+        self.colour_warning.setVisible(bool(warnings))
         self._problem = "" if p.enough_keypoints else (
             f"Too few keypoints: {n} found, at least {p.min_keypoints} are needed "
             f"(2 × min inliers {self.thresholds.min_inliers}). Drag a larger or more "
             "textured box.")
+
+    @staticmethod
+    def _colour_text(p: TeachPreview) -> str:
+        c = p.colour
+        if c.background_share is None:
+            where = "no room for a background ring around the box: the whole box is the " \
+                    "object's colour"
+        elif c.background_like:
+            where = "the box has its surroundings' colours: the whole box is kept"
+        else:
+            where = (f"background {100 * c.background_share:.0f} % of the box (what matches "
+                     f"the {c.ring_px} px ring around it), taken out of the colour model")
+        around = "no surroundings to score" if c.ring_score is None else \
+            f"its surroundings score {c.ring_score:.0f}"
+        return (f"Colour self-check: {around} against the object's colour (the taught box "
+                f"{TAUGHT_SCORE:.0f}, min colour {p.min_colour_score:.0f}); {where}.")
 
     def _crop_with_keypoints(self, p: TeachPreview) -> QtGui.QPixmap:
         h, w = p.crop.shape[:2]

@@ -106,3 +106,54 @@ def test_existing_name_is_refused_and_reteach_replaces_the_crop(qtbot, tmp_path)
     assert new.roi == (210, 110, 140, 100) and new.crop.shape == (100, 140, 3)
     assert new.thresholds == Thresholds(20, 90, 0.7) and new.grip_force_n == 12.0
     assert lib.names() == ["clip"]
+
+
+def _visible_warning(dlg) -> str:
+    return dlg.colour_warning.text() if dlg.colour_warning.isVisible() else ""
+
+
+def test_colour_self_check_for_a_tight_and_a_loose_box(qtbot, tmp_path):
+    dlg, _ = _dialog(qtbot, tmp_path, PATCH)
+    text = dlg.colour_label.text()
+    assert "Colour self-check" in text and "surroundings score 0" in text, text
+    assert "taught box 200, min colour 120" in text
+    assert "background 0 % of the box" in text, text
+    assert _visible_warning(dlg) == ""
+    # 30 px of table all round: about half the box is taken out as background, the
+    # table still scores nothing, nothing to warn about, and Save works
+    loose = (170, 70, 220, 180)
+    dlg, lib = _dialog(qtbot, tmp_path, loose)
+    share = 1 - 160 * 120 / (220 * 180)
+    assert f"background {100 * share:.0f} % of the box" in dlg.colour_label.text()
+    assert "surroundings score 0" in dlg.colour_label.text()
+    assert _visible_warning(dlg) == ""
+    qtbot.keyClicks(dlg.name_edit, "clip")
+    with qtbot.waitSignal(dlg.saved, timeout=3000) as sig:
+        qtbot.mouseClick(dlg.save_button, QtCore.Qt.MouseButton.LeftButton)
+    assert abs(sig.args[0].background_share - share) < 0.02
+    assert abs(lib.get("clip").background_share - share) < 0.02
+
+
+def test_colour_warnings_show_but_do_not_block_save(qtbot, tmp_path):
+    # the plain table: its colours are its surroundings'
+    dlg, _ = _dialog(qtbot, tmp_path, FLAT)
+    assert "colours of its surroundings" in _visible_warning(dlg)
+    assert "the whole box is kept" in dlg.colour_label.text()
+    # a box far larger than the patch: mostly background, a warning, Save still allowed
+    dlg, lib = _dialog(qtbot, tmp_path, (120, 20, 400, 300))
+    assert "mostly background" in _visible_warning(dlg), _visible_warning(dlg)
+    qtbot.keyClicks(dlg.name_edit, "patch")
+    assert dlg.save_button.isEnabled() and dlg.message.text() == ""
+    # a box that cuts through the patch: the ring around it is patch
+    dlg, _ = _dialog(qtbot, tmp_path, (225, 115, 120, 80))
+    assert "cuts through the object" in _visible_warning(dlg), _visible_warning(dlg)
+    # the whole image: no ring around it
+    dlg, _ = _dialog(qtbot, tmp_path, (0, 0, 640, 480))
+    assert "no room for a background ring" in dlg.colour_label.text()
+    assert "no surroundings to score" in dlg.colour_label.text()
+
+
+def test_an_unteachable_box_shows_no_colour_check(qtbot, tmp_path):
+    dlg, _ = _dialog(qtbot, tmp_path, (600, 400, 100, 100))
+    assert dlg.preview is None and dlg.colour_label.text() == ""
+    assert _visible_warning(dlg) == ""
