@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 from hypothesis import given, settings
+from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from services.vision.histogram import (
@@ -271,3 +272,16 @@ def test_colour_model_bad_input_is_named_and_input_not_modified():
     with pytest.raises(HistogramError, match="mask must be"):
         mean_back_projection(hs_bin_index(img), back_projection_lut(np.ones((16, 16))),
                              mask=np.zeros((3, 3), bool))
+
+
+@settings(max_examples=40, deadline=None)
+@given(arrays(np.uint8, (24, 30, 3)), st.integers(0, 29), st.integers(0, 23),
+       st.integers(1, 30), st.integers(1, 24))
+def test_colour_model_of_any_box_is_a_distribution_with_a_positive_self_score(img, x, y, w, h):
+    w, h = min(w, 30 - x), min(h, 24 - y)
+    m = colour_model(img, (x, y, w, h))
+    assert m.histogram.sum() == pytest.approx(1.0) and np.all(m.histogram >= 0)
+    assert m.self_score > 0
+    assert (m.background_share is None) == (m.ring_histogram is None) == (m.ring_score is None)
+    if m.background_share is not None:
+        assert 0.0 <= m.background_share <= 1.0 and m.ring_score >= 0
