@@ -9,9 +9,9 @@ coordinates from eqs. (2)-(4) with the true ones (all relative errors < 4 %). He
 2. The yellow clip is taught from a render looking straight down at it (``--teach-depth``
    above it); each view's centre then comes from identification (SURF + back
    projection), as in the console, on up to three fresh frames per view. The model's
-   minimum colour score is 120 (``--min-colour``): the yellow clip scores 170-200 on
-   itself, the white clip 60-100, so the settings' default of 60 lets the white clip
-   pass. When several candidates pass, the best colour match is taken.
+   minimum colour score is 120 (``--min-colour``, the settings' default): on the colour
+   score's scale the taught box scores 200, the yellow clip 188-235 in these views and
+   the white clip 0. When several candidates pass, the best colour match is taken.
 3. Ten camera poses put the clip at depths 250-600 mm (camera z), at varied lateral
    offsets, tilts and rolls. The robot moves the camera D along its own x axis,
    commanded with the calibrated mount, and both views are rendered from where the
@@ -391,8 +391,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--calibration-views", type=int, default=20,
                         help="robot poses of the chessboard calibration run")
     parser.add_argument("--min-colour", type=float, default=120.0,
-                        help="the taught clip's minimum colour score, 0-255 (the yellow "
-                             "clip scores about 170-200 on itself, the white clip about 60-70)")
+                        help="the taught clip's minimum colour score, 0-255, where its "
+                             "teaching box scores 200 (the yellow clip scores about 190-235 "
+                             "here, the white clip about 0)")
     parser.add_argument("--teach-depth", type=float, default=TEACH_DEPTH_MM,
                         help="camera height above the clip for the teach view, mm")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")

@@ -70,8 +70,9 @@ class LibraryWidget(QtWidgets.QGroupBox):
         self.min_inliers.setToolTip("Fewest RANSAC inliers of the homography to accept")
         self.min_colour = QtWidgets.QDoubleSpinBox(minimum=0.0, maximum=255.0, decimals=0,
                                                    singleStep=5.0)
-        self.min_colour.setToolTip("Smallest mean back projection (0–255) inside the "
-                                   "outline to accept the colour")
+        self.min_colour.setToolTip("Smallest colour score (0–255) inside the outline to "
+                                   "accept the colour; the model's own teaching box "
+                                   "scores 200")
         self.ratio = QtWidgets.QDoubleSpinBox(minimum=0.30, maximum=0.99, decimals=2,
                                               singleStep=0.05)
         self.ratio.setToolTip("Lowe's ratio test for the k-NN (k = 2) matches")
