@@ -98,7 +98,9 @@ def test_worker_takes_only_the_newest_frame_and_never_queues(qtbot):
         qtbot.waitUntil(lambda: len(rx.results) >= 4, timeout=10000)
         frozen = cam.freeze()
         n_at_freeze = worker.frames_processed
-        qtbot.wait(600)  # several identification times
+        # the frozen frame comes through however busy the machine is, then nothing more
+        qtbot.waitUntil(lambda: rx.results[-1].frame.seq == frozen, timeout=10000)
+        qtbot.wait(300)  # several identification times
         after = worker.frames_processed - n_at_freeze
     finally:
         assert stop_vision(thread, worker)
