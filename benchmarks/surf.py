@@ -23,7 +23,7 @@ Definitions (pairs img1 -> imgK, K = 2..6, ground-truth homography H = H1toKp):
 
 Quality figures use the images at their original size (no resizing). Timing uses
 graf/img1 resized to 640x480 (INTER_AREA), cv2.setNumThreads(1) and a single BLAS
-thread, median of 15 runs after 2 warm-up runs.
+thread, median of 15 runs after 2 warm-up runs; the methods take turns run by run.
 """
 
 from __future__ import annotations
@@ -138,25 +138,30 @@ def make_methods(threshold: float):
 
 
 def timing(data: Path, threshold: float, runs: int = 15) -> dict:
+    """Median single-thread ``detectAndCompute`` time per method. The methods take
+    turns, run by run, so that a change in the machine's state (another job, the CPU's
+    clock) falls on all of them alike and the ratios compare like with like."""
     cv2.setNumThreads(1)
     img = read_image(data / "graf", "img1")
     img = cv2.resize(img, (640, 480), interpolation=cv2.INTER_AREA)
-    out = {}
-    for name, (det, _) in make_methods(threshold).items():
-        ts, td, tc = [], [], []
-        for i in range(runs + 2):
+    methods = make_methods(threshold)
+    ts = {name: [] for name in methods}
+    td, tc = [], []
+    kps = {}
+    for i in range(runs + 2):
+        for name, (det, _) in methods.items():
             t0 = time.perf_counter()
-            kps, _ = det.detectAndCompute(img, None)
+            kps[name], _ = det.detectAndCompute(img, None)
             t = time.perf_counter() - t0
-            if i >= 2:
-                ts.append(t)
+            if i >= 2:  # two warm-up runs
+                ts[name].append(t)
                 if name == "Surf":
                     td.append(det.last_timing["detect"])
                     tc.append(det.last_timing["describe"])
-        out[name] = {"median_ms": 1e3 * float(np.median(ts)), "keypoints": len(kps)}
-        if name == "Surf":
-            out[name]["detect_ms"] = 1e3 * float(np.median(td))
-            out[name]["describe_ms"] = 1e3 * float(np.median(tc))
+    out = {name: {"median_ms": 1e3 * float(np.median(ts[name])), "keypoints": len(kps[name])}
+           for name in methods}
+    out["Surf"]["detect_ms"] = 1e3 * float(np.median(td))
+    out["Surf"]["describe_ms"] = 1e3 * float(np.median(tc))
     for name in out:
         out[name]["ratio_to_sift"] = out[name]["median_ms"] / out["SIFT"]["median_ms"]
     return out
