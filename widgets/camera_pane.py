@@ -120,8 +120,9 @@ class CameraPane(QtWidgets.QWidget):
         self.view_box.roi_selected.connect(self._on_roi)
         self.frames_shown = 0
         self._shape: tuple[int, int] | None = None
-        self._fps_t0 = time.monotonic()
+        self._fps_t0: float | None = None  # the rate window starts at a frame
         self._fps_n = 0
+        self.fps = 0.0
         self.last_frame: np.ndarray | None = None
 
     # --- frames -------------------------------------------------------------------------
@@ -140,8 +141,11 @@ class CameraPane(QtWidgets.QWidget):
             self.view_box.setRange(QtCore.QRectF(0, 0, shape[1], shape[0]), padding=0)
             self._placeholder.hide()
         self.frames_shown += 1
-        self._fps_n += 1
         now = time.monotonic()
+        if self._fps_t0 is None:
+            self._fps_t0, self._fps_n = now, 0
+            return
+        self._fps_n += 1  # frame intervals since the window's first frame
         if now - self._fps_t0 >= 1.0:
             self.fps = self._fps_n / (now - self._fps_t0)
             self.fps_label.setText(f"{self.fps:4.1f} fps")
@@ -149,6 +153,7 @@ class CameraPane(QtWidgets.QWidget):
 
     def show_message(self, text: str) -> None:
         """A line over the image, e.g. when the camera is lost."""
+        self._fps_t0 = None  # the rate restarts with the next frame
         self._placeholder.setText(text)
         if self._shape:
             self._placeholder.setPos(self._shape[1] / 2, self._shape[0] / 2)

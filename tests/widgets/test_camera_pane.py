@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from tests.widgets.helpers import mouse_drag
 from widgets.camera_pane import CameraPane
@@ -73,3 +74,26 @@ def test_drag_beyond_the_image_is_clipped(qtbot):
     x, y, w, h = sig.args[0]
     assert x + w <= 640 and y + h <= 480
     assert w > 0 and h > 0
+
+
+def test_fps_label_counts_from_the_first_frame(qtbot, monkeypatch):
+    # the pane made at t = 0, the camera's first frame at t = 5 s, then 25 fps: the label
+    # shows the camera's rate, not frames over the time since the pane was made
+    import widgets.camera_pane as cp
+
+    clock = [0.0]
+    monkeypatch.setattr(cp.time, "monotonic", lambda: clock[0])
+    pane = CameraPane()
+    qtbot.addWidget(pane)
+    img = _frame()
+    for i in range(27):
+        clock[0] = 5.0 + 0.04 * i
+        pane.set_frame(img)
+    assert pane.fps == pytest.approx(25.0)
+    assert pane.fps_label.text().strip() == "25.0 fps"
+    # a camera loss restarts the window: a 3 s gap does not count as a slow frame
+    pane.show_message("camera lost")
+    for i in range(27):
+        clock[0] = 10.0 + 0.04 * i
+        pane.set_frame(img)
+    assert pane.fps == pytest.approx(25.0)
