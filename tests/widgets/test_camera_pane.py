@@ -77,8 +77,8 @@ def test_drag_beyond_the_image_is_clipped(qtbot):
 
 
 def test_fps_label_counts_from_the_first_frame(qtbot, monkeypatch):
-    # the pane made at t = 0, the camera's first frame at t = 5 s, then 25 fps: the label
-    # shows the camera's rate, not frames over the time since the pane was made
+    # the pane made at t = 0, the camera's first frame at t = 0.5 s, then 25 fps: the
+    # label shows the camera's rate, not the frames of the pane's first second
     import widgets.camera_pane as cp
 
     clock = [0.0]
@@ -87,13 +87,13 @@ def test_fps_label_counts_from_the_first_frame(qtbot, monkeypatch):
     qtbot.addWidget(pane)
     img = _frame()
     for i in range(27):
-        clock[0] = 5.0 + 0.04 * i
+        clock[0] = 0.5 + 0.04 * i
         pane.set_frame(img)
     assert pane.fps == pytest.approx(25.0)
     assert pane.fps_label.text().strip() == "25.0 fps"
-    # a camera loss restarts the window: a 3 s gap does not count as a slow frame
+    # a camera loss restarts the window: the gap is not counted as frame time
     pane.show_message("camera lost")
     for i in range(27):
-        clock[0] = 10.0 + 0.04 * i
+        clock[0] = 2.0 + 0.04 * i
         pane.set_frame(img)
     assert pane.fps == pytest.approx(25.0)
