@@ -11,6 +11,9 @@ from ._common import _BT, _Points, _Pyramid, _Workspace
 # Sliding orientation window (§4.1): pi/3 wide, moved in steps of 360/_ORI_BINS degrees.
 _ORI_BINS = 72
 _ORI_WINDOW = _ORI_BINS // 6
+# column j sums the window of bins j .. j + _ORI_WINDOW - 1 (mod _ORI_BINS)
+_ORI_WINDOWS = (((np.arange(_ORI_BINS)[:, None] - np.arange(_ORI_BINS)[None, :])
+                 % _ORI_BINS) < _ORI_WINDOW).astype(np.float64)
 # Haar-response maps for a wavelet of side r (full-resolution pixels) are sampled from
 # pyramid level o with r / 2**o in [_MAP_LO, 2*_MAP_LO): the map's grid is then at least
 # _MAP_LO times finer than the wavelet, and the wavelet side is rounded to whole level
@@ -210,18 +213,12 @@ def _orientation(maps: _HaarMaps, o: np.ndarray, hsz: np.ndarray, x: np.ndarray,
     # weighted histograms (float64 and intp as np.bincount wants them: no conversions)
     wx = np.multiply(dx, _ORI_W, out=ws.rows("ori-wx", n, (m,), np.float64))
     wy = np.multiply(dy, _ORI_W, out=ws.rows("ori-wy", n, (m,), np.float64))
-    W = _ORI_WINDOW
-    best_x = best_y = None
-    sums = []
-    for wv in (wx, wy):
-        hist = np.bincount(bf, wv.ravel(), n * _ORI_BINS).reshape(n, _ORI_BINS)
-        # circular running sum: win[:, j] = bins j .. j+W-1 (mod _ORI_BINS)
-        c = np.empty((n, _ORI_BINS + W))
-        c[:, 0] = 0.0
-        np.cumsum(hist, axis=1, out=c[:, 1:_ORI_BINS + 1])
-        c[:, _ORI_BINS + 1:] = c[:, _ORI_BINS:_ORI_BINS + 1] + c[:, 1:W]
-        sums.append(c[:, W:] - c[:, :_ORI_BINS])
-    win_x, win_y = sums
+    hist = ws.rows("ori-hist", 2 * n, (_ORI_BINS,), np.float64)
+    hist[:n] = np.bincount(bf, wx.ravel(), n * _ORI_BINS).reshape(n, _ORI_BINS)
+    hist[n:] = np.bincount(bf, wy.ravel(), n * _ORI_BINS).reshape(n, _ORI_BINS)
+    # the sliding window's sums, one matrix product: win[:, j] = bins j .. j+W-1 (mod)
+    win = np.matmul(hist, _ORI_WINDOWS, out=ws.rows("ori-win", 2 * n, (_ORI_BINS,), np.float64))
+    win_x, win_y = win[:n], win[n:]
     best = np.argmax(win_x * win_x + win_y * win_y, axis=1)
     rows = np.arange(n)
     best_x, best_y = win_x[rows, best], win_y[rows, best]
