@@ -13,6 +13,8 @@ Rules it keeps (see ``docs/protocols.md``):
 * a motion target is checked before anything is written; a refused one is never sent;
 * on link loss every pending command fails at once with "robot link lost", the link
   reconnects with exponential back-off, and nothing is ever re-sent;
+* a controller that goes silent with the connection open (a request's reply time passes
+  with not a byte received since it was sent) is a link loss too;
 * a motion not done in time fails and a STOP is sent, because the arm may still move;
 * replies that match no command and malformed lines are reported on ``protocol_error``
   and ``log``; the link stays up.
@@ -20,6 +22,7 @@ Rules it keeps (see ``docs/protocols.md``):
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Protocol, runtime_checkable
 
@@ -112,6 +115,7 @@ class RobotLink(QtCore.QObject):
         self._pending = CommandTable(_RETIRED_KEPT)
         self._framer = rp.LineFramer()
         self._poll_cmd: PendingCommand | None = None
+        self._last_rx = -math.inf  # monotonic time of the last bytes from the controller
         self.sent_lines: list[bytes] = []  # last lines written, newest last (diagnostics)
 
         self._sock = QtNetwork.QTcpSocket(self)
@@ -194,6 +198,7 @@ class RobotLink(QtCore.QObject):
     def _on_connected(self) -> None:
         self._connect_timer.stop()
         self._backoff = _FIRST_BACKOFF_S
+        self._last_rx = time.monotonic()
         self._sock.setSocketOption(QtNetwork.QAbstractSocket.SocketOption.LowDelayOption, 1)
         self._set_state("connected")
         host, port = self._target or ("?", 0)
@@ -332,6 +337,19 @@ class RobotLink(QtCore.QObject):
             reason = f"motion #{cid} not done within {s.motion_timeout_s:g} s"
         else:
             reason = f"no reply to {cmd.kind} #{cid} within {s.command_timeout_s:g} s"
+        sent = (cmd.payload or {}).get("sent", -math.inf)
+        if not (cmd.kind == "MOVEL" and cmd.state == ACCEPTED) and self._last_rx < sent:
+            # not a byte since this request went out: the controller (or the network to
+            # it) has gone silent without closing the connection. Say the link is lost,
+            # so nothing waits on it, and connect again.
+            if cmd.kind == "MOVEL":
+                self.log.emit("warning", f"robot: sending STOP (best effort) after motion "
+                                         f"#{cid} got no reply")
+                self.stop()
+            self._drop(f"{LINK_LOST} (no reply from the controller for "
+                       f"{s.command_timeout_s:g} s; the connection is open but silent)",
+                       reconnect=True)
+            return
         self.log.emit("error", f"robot: {reason}")
         self._fail(cmd, reason)
         if cmd.kind == "MOVEL":
@@ -354,6 +372,8 @@ class RobotLink(QtCore.QObject):
     @QtCore.Slot()
     def _on_ready_read(self) -> None:
         data = bytes(self._sock.readAll().data())
+        if data:
+            self._last_rx = time.monotonic()
         for item in self._framer.feed(data):
             if isinstance(item, rp.RobotProtocolError):
                 self._problem(f"line from the controller skipped: {item}")

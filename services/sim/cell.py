@@ -109,6 +109,7 @@ class Cell:
                 "flange": list(flange),
                 "moving": self.robot.moving,
                 "robot_server_up": self.robot.up,
+                "robot_muted": self.robot.muted,
                 "mount": np.asarray(DEFAULT_MOUNT).tolist(),
                 "tcp_mm": GRIPPER_TCP_MM,
                 "intrinsics": {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy,

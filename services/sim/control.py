@@ -101,6 +101,14 @@ def _robot_server(cell, req):
     return {"up": cell.robot.up, "port": cell.robot.port}
 
 
+def _robot_mute(cell, req):
+    mute = req.get("mute")
+    if not isinstance(mute, bool):
+        raise _Refused(f"'mute' must be true or false, got {mute!r}")
+    cell.robot.set_muted(mute)
+    return {"muted": cell.robot.muted}
+
+
 def _gripper_inject(cell, req):
     text = _str(req, "hex")
     try:
@@ -134,7 +142,7 @@ def _ping(cell, req):
 COMMANDS = {
     "ping": _ping, "truth": _truth, "stats": _stats, "scene": _scene, "place": _place,
     "remove": _remove, "mode": _mode, "home": _home, "teleport": _teleport,
-    "robot_server": _robot_server, "gripper_inject": _gripper_inject,
+    "robot_server": _robot_server, "robot_mute": _robot_mute, "gripper_inject": _gripper_inject,
     "gripper_fault": _gripper_fault,
 }
 

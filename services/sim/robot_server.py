@@ -11,7 +11,10 @@ REACH_MAX_MM`` and ``p_z >= MIN_Z_MM``; a straight path that would cross the inn
 dead zone is refused too.
 
 The server can be taken down (listening socket and all connections closed, motion
-frozen where it is, as on a power loss) and brought up again on the same port.
+frozen where it is, as on a power loss) and brought up again on the same port. It can
+also be muted: connections stay open, but every request is discarded unanswered and
+nothing is sent (a controller whose command interpreter hangs, or a network that drops
+the traffic without closing the connection).
 """
 
 from __future__ import annotations
@@ -92,9 +95,10 @@ class _Motion:
 
 
 class _Connection:
-    def __init__(self, sock: socket.socket, peer) -> None:
+    def __init__(self, sock: socket.socket, peer, muted: threading.Event) -> None:
         self.sock = sock
         self.peer = peer
+        self.muted = muted
         self.used_ids: set[int] = set()
         self._send_lock = threading.Lock()
         self.closed = False
@@ -102,7 +106,7 @@ class _Connection:
     def send(self, reply: rp.Reply) -> None:
         data = rp.encode_reply(reply)
         with self._send_lock:
-            if self.closed:
+            if self.closed or self.muted.is_set():
                 return
             try:
                 self.sock.sendall(data)
@@ -158,6 +162,7 @@ class RobotServer:
         self._motion: _Motion | None = None
         self._wake = threading.Event()
         self._quit = threading.Event()
+        self._muted = threading.Event()
         self._motion_thread: threading.Thread | None = None
 
     # --- life cycle --------------------------------------------------------------------
@@ -165,6 +170,19 @@ class RobotServer:
     @property
     def up(self) -> bool:
         return self._listener is not None
+
+    @property
+    def muted(self) -> bool:
+        return self._muted.is_set()
+
+    def set_muted(self, muted: bool) -> None:
+        """Mute (discard every request unanswered, send nothing, keep the connections
+        open) or unmute. A motion under way goes on; its DONE is not sent while muted."""
+        if muted:
+            self._muted.set()
+        else:
+            self._muted.clear()
+        log.info("robot controller %s", "muted" if muted else "answering again")
 
     def start(self) -> None:
         """Start the motion thread (once) and bring the server up."""
@@ -268,7 +286,7 @@ class RobotServer:
                 return  # listener closed
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             sock.settimeout(_SEND_TIMEOUT_S)  # a client that never reads cannot block us
-            conn = _Connection(sock, peer)
+            conn = _Connection(sock, peer, self._muted)
             with self._cell.lock:
                 if self._listener is not listener:
                     conn.close()
@@ -295,6 +313,10 @@ class RobotServer:
                 if not data:
                     break
                 for item in framer.feed(data):
+                    if self._muted.is_set():
+                        log.info("robot (muted): discarded %r", bytes(item)[:60]
+                                 if isinstance(item, bytes) else item)
+                        continue
                     if isinstance(item, rp.RobotProtocolError):
                         conn.send(rp.Error(0, rp.ErrorCode.SYNTAX, _ascii(str(item))))
                         continue

@@ -211,18 +211,39 @@ def test_garbage_and_unsolicited_replies_are_reported_and_the_link_stays_up(
     assert ping.state == "done"
 
 
+def _answers_getpose_only(line):
+    if line.split()[1:2] == [b"POSE"]:
+        return [f"OK {line.split()[0].decode()} 450 0 400 180 0 0\n".encode()]
+    return []
+
+
 def test_no_reply_times_out_and_a_late_reply_is_only_logged(qtbot, make_link, scripted):
-    peer = scripted(lambda line: [])  # never answers
+    peer = scripted(_answers_getpose_only)  # talks, but never answers a PING
     link = make_link(command_timeout_s=0.3)
     problems, logs = [], []
     link.protocol_error.connect(problems.append)
     link.log.connect(lambda lvl, msg: logs.append((lvl, msg)))
     _connect(qtbot, link, peer.address)
-    cmd = _finish(qtbot, link.ping(), timeout=3000)
+    ping = link.ping()
+    assert _finish(qtbot, link.get_pose()).state == "done"
+    cmd = _finish(qtbot, ping, timeout=3000)
     assert cmd.state == "failed" and cmd.reason == f"no reply to PING #{cmd.id} within 0.3 s"
     peer.send(f"OK {cmd.id}\n".encode())
     qtbot.waitUntil(lambda: any("late reply" in m for _, m in logs), timeout=2000)
     assert problems == [] and link.state == "connected"
+
+
+def test_a_silent_controller_is_a_lost_link(qtbot, make_link, scripted):
+    # the connection stays open but nothing comes back: the link must not look connected
+    peer = scripted(lambda line: [])
+    link = make_link(command_timeout_s=0.3, reconnect_max_s=0.5)
+    lost = []
+    link.disconnected.connect(lost.append)
+    _connect(qtbot, link, peer.address)
+    cmd = _finish(qtbot, link.ping(), timeout=3000)
+    assert cmd.state == "failed" and cmd.reason.startswith("robot link lost"), cmd.reason
+    assert "no reply from the controller for 0.3 s" in cmd.reason
+    assert lost and lost[0] == cmd.reason and link.state != "connected"
 
 
 def test_motion_without_done_times_out_and_sends_stop(qtbot, make_link, scripted):
@@ -284,3 +305,22 @@ def test_ids_are_never_reused_by_one_link(qtbot, make_link, scripted):
                     timeout=5000)
     second = [_finish(qtbot, link.ping()).id for _ in range(3)]
     assert first + second == sorted(set(first + second))
+
+
+def test_muted_simulated_controller_is_lost_then_found_again(qtbot, make_link, sim_cell):
+    # the real simulator keeps the TCP connection open and stops answering
+    link = make_link(poll_pose_hz=5.0, command_timeout_s=0.5, reconnect_max_s=0.5)
+    lost = []
+    link.disconnected.connect(lost.append)
+    _connect(qtbot, link, sim_cell.robot_address)
+    assert _finish(qtbot, link.ping()).state == "done"
+    t_mute = time.monotonic()
+    sim_cell.control("robot_mute", mute=True)
+    qtbot.waitUntil(lambda: bool(lost), timeout=5000)
+    t_lost = time.monotonic()
+    assert "no reply from the controller for 0.5 s" in lost[0], lost[0]
+    assert sim_cell.truth()["robot_muted"] is True
+    sim_cell.control("robot_mute", mute=False)
+    qtbot.waitUntil(lambda: link.state == "connected", timeout=10000)
+    assert _finish(qtbot, link.get_pose()).state == "done"
+    print(f"\nsilence reported as a lost link {1000 * (t_lost - t_mute):.0f} ms after the mute")

@@ -183,3 +183,15 @@ def test_server_down_and_up_on_the_same_port(sim, robot):
         assert again.reply() == rp.Ok(1)
     finally:
         again.close()
+
+
+def test_muted_controller_keeps_the_connection_and_discards_requests(sim, robot):
+    sim.control("robot_mute", mute=True)
+    robot.send(rp.Ping(1))
+    robot.send(_movel(2, 450, 100, 350, 100.0))
+    with pytest.raises(TimeoutError):
+        robot.reply(timeout=0.5)  # nothing comes back, and the connection stays open
+    assert sim.truth()["moving"] is False  # the discarded move was not carried out
+    sim.control("robot_mute", mute=False)
+    robot.send(rp.Ping(3))
+    assert robot.reply() == rp.Ok(3)  # answers again; the discarded requests stay unanswered
