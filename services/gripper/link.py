@@ -8,12 +8,14 @@ control. Sequence numbers run 1..65535 and wrap, skipping any still pending. Gar
 truncated sentences and bad checksums from the device are reported on
 ``protocol_error`` and ``log``; the link stays up. If the port errors or disappears,
 every pending command fails with "gripper link lost" and the port is re-opened with
-back-off. Nothing is ever re-sent.
+back-off. A gripper that goes silent behind an open port (a command's reply time passes
+with not a byte received since it was sent) is a lost link too. Nothing is ever re-sent.
 """
 
 from __future__ import annotations
 
 import math
+import time
 import weakref
 from typing import Any, Protocol, runtime_checkable
 
@@ -113,6 +115,7 @@ class GripperLink(QtCore.QObject):
         self._pending = CommandTable(_RETIRED_KEPT)
         self._framer = gp.SentenceFramer()
         self._poll_cmd: PendingCommand | None = None
+        self._last_rx = -math.inf  # monotonic time of the last bytes from the gripper
         self.sent_sentences: list[bytes] = []  # last sentences written (diagnostics)
 
         self._port = _SP(self)
@@ -197,6 +200,7 @@ class GripperLink(QtCore.QObject):
             return
         p.clear()  # drop whatever a previous session left in the buffers
         self._backoff = _FIRST_BACKOFF_S
+        self._last_rx = time.monotonic()
         self._set_state("connected")
         self.log.emit("info", f"gripper: port {self._name} open "
                       f"({self.settings.baud} 8N1, no flow control)")
@@ -302,6 +306,7 @@ class GripperLink(QtCore.QObject):
         ref = weakref.ref(cmd)
         cmd.timer.timeout.connect(lambda: self._timed_out(ref()))
         cmd.timer.start(round(self.settings.command_timeout_s * 1000))
+        cmd.payload = {"sent": time.monotonic()}
         self.sent_sentences = (self.sent_sentences + [data])[-50:]
         self._port.write(data)
         self._port.flush()
@@ -326,6 +331,17 @@ class GripperLink(QtCore.QObject):
             reason = f"{cmd.kind} #{cmd.id}: fingers not done within {s.motion_timeout_s:g} s"
         else:
             reason = f"no reply to {cmd.kind} #{cmd.id} within {s.command_timeout_s:g} s"
+            if self._last_rx < (cmd.payload or {}).get("sent", -math.inf):
+                # not a byte since this command went out: the port is open but the
+                # gripper is silent (no power, cable off the gripper): a lost link
+                if cmd.kind in ("OPEN", "CLOSE"):
+                    self.log.emit("warning", f"gripper: sending STOP (best effort) after "
+                                             f"{cmd.kind} #{cmd.id} got no reply")
+                    self.stop_fingers()
+                self._drop(f"{LINK_LOST} (no reply from the gripper for "
+                           f"{s.command_timeout_s:g} s; the port is open but silent)",
+                           reopen=True)
+                return
         self.log.emit("error", f"gripper: {reason}")
         self._fail(cmd, reason)
         if cmd.kind in ("OPEN", "CLOSE") and cmd.state != PENDING:
@@ -346,6 +362,8 @@ class GripperLink(QtCore.QObject):
     @QtCore.Slot()
     def _on_ready_read(self) -> None:
         data = bytes(self._port.readAll().data())
+        if data:
+            self._last_rx = time.monotonic()
         for item in self._framer.feed(data):
             if isinstance(item, gp.GripperProtocolError):
                 self._problem(f"bytes from the gripper skipped: {item}")

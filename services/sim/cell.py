@@ -110,6 +110,7 @@ class Cell:
                 "moving": self.robot.moving,
                 "robot_server_up": self.robot.up,
                 "robot_muted": self.robot.muted,
+                "gripper_muted": self.gripper.muted,
                 "mount": np.asarray(DEFAULT_MOUNT).tolist(),
                 "tcp_mm": GRIPPER_TCP_MM,
                 "intrinsics": {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy,

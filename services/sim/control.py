@@ -125,6 +125,14 @@ def _gripper_inject(cell, req):
     return {"bytes": len(data)}
 
 
+def _gripper_mute(cell, req):
+    mute = req.get("mute")
+    if not isinstance(mute, bool):
+        raise _Refused(f"'mute' must be true or false, got {mute!r}")
+    cell.gripper.set_muted(mute)
+    return {"muted": cell.gripper.muted}
+
+
 def _gripper_fault(cell, req):
     with cell.lock:
         cell.gripper.set_fault(_int(req, "fault"))
@@ -143,7 +151,7 @@ COMMANDS = {
     "ping": _ping, "truth": _truth, "stats": _stats, "scene": _scene, "place": _place,
     "remove": _remove, "mode": _mode, "home": _home, "teleport": _teleport,
     "robot_server": _robot_server, "robot_mute": _robot_mute, "gripper_inject": _gripper_inject,
-    "gripper_fault": _gripper_fault,
+    "gripper_fault": _gripper_fault, "gripper_mute": _gripper_mute,
 }
 
 

@@ -88,7 +88,21 @@ class GripperSim:
         self._quit = threading.Event()
         self._thread: threading.Thread | None = None
         self.dropped_bytes = 0
+        self._muted = threading.Event()
         self.reset()
+
+    @property
+    def muted(self) -> bool:
+        return self._muted.is_set()
+
+    def set_muted(self, muted: bool) -> None:
+        """Mute (as if the gripper lost power behind a live serial adapter: bytes from
+        the host vanish, nothing is sent, the fingers stay where they are) or unmute."""
+        if muted:
+            self._muted.set()
+        else:
+            self._muted.clear()
+        log.info("gripper %s", "muted" if muted else "answering again")
 
     # --- state -------------------------------------------------------------------------
 
@@ -192,6 +206,8 @@ class GripperSim:
     # --- I/O ---------------------------------------------------------------------------
 
     def _write(self, data: bytes) -> None:
+        if self._muted.is_set():
+            return
         try:
             n = os.write(self._master, data)
         except BlockingIOError:
@@ -223,9 +239,12 @@ class GripperSim:
                     log.warning("gripper: read failed: %s", exc)
                     time.sleep(0.05)
                     data = b""
-                if data:
+                if data and not self._muted.is_set():
                     self._receive(data)
             now = time.monotonic()
+            if self._muted.is_set():
+                last = now  # no power: the fingers do not move
+                continue
             try:
                 self._step(now - last)
             except Exception:  # the gripper thread must survive anything

@@ -37,12 +37,18 @@ class SilentPty:
         self.name = os.ttyname(slave)
         os.close(slave)
         os.set_blocking(self.master, False)
+        self._seen = b""
 
     def read(self) -> bytes:
         try:
             return os.read(self.master, 4096)
         except (BlockingIOError, OSError):
             return b""
+
+    def peek(self) -> bytes:
+        """Everything read so far (reads what has come since)."""
+        self._seen += self.read()
+        return self._seen
 
     def write(self, data: bytes) -> None:
         os.write(self.master, data)

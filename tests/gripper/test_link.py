@@ -171,18 +171,54 @@ def test_seq_skips_numbers_still_pending(qtbot, make_link, silent_pty):
     assert second.id != first.id and link.pending_count == 2
 
 
-def test_silent_device_times_out_and_a_late_reply_is_only_logged(qtbot, make_link, silent_pty):
+def test_unanswered_command_times_out_and_a_late_reply_is_only_logged(qtbot, make_link,
+                                                                      silent_pty):
+    # the device talks (it answers the second query) but never answers the first
     link = make_link(command_timeout_s=0.3)
     problems, logs = [], []
     link.protocol_error.connect(problems.append)
     link.log.connect(lambda lvl, msg: logs.append(msg))
     _open(qtbot, link, silent_pty.name)
-    cmd = _finish(qtbot, link.query_status(), timeout=3000)
+    first, second = link.query_status(), link.query_status()
+    qtbot.waitUntil(lambda: silent_pty.peek() == gp.encode(gp.QueryStatus(first.id))
+                    + gp.encode(gp.QueryStatus(second.id)), timeout=2000)
+    silent_pty.write(gp.encode(gp.Status(second.id, 85.0, 0.0, False, 0, "OPEN")))
+    assert _finish(qtbot, second).state == "done"
+    cmd = _finish(qtbot, first, timeout=3000)
     assert cmd.state == "failed" and cmd.reason == f"no reply to STATUS #{cmd.id} within 0.3 s"
-    assert silent_pty.read() == gp.encode(gp.QueryStatus(cmd.id))
     silent_pty.write(gp.encode(gp.Status(cmd.id, 85.0, 0.0, False, 0, "OPEN")))
     qtbot.waitUntil(lambda: any("late reply" in m for m in logs), timeout=2000)
     assert problems == [] and link.state == "connected"
+
+
+def test_a_silent_device_behind_an_open_port_is_a_lost_link(qtbot, make_link, silent_pty):
+    link = make_link(command_timeout_s=0.3)
+    lost = []
+    link.disconnected.connect(lost.append)
+    _open(qtbot, link, silent_pty.name)
+    cmd = _finish(qtbot, link.query_status(), timeout=3000)
+    assert cmd.state == "failed" and cmd.reason.startswith("gripper link lost"), cmd.reason
+    assert "no reply from the gripper for 0.3 s" in cmd.reason
+    assert lost == [cmd.reason] and link.state != "connected"
+
+
+def test_muted_simulated_gripper_is_lost_then_found_again(qtbot, make_link, sim_cell):
+    link = make_link(poll_status_hz=10.0, command_timeout_s=0.5)
+    lost = []
+    link.disconnected.connect(lost.append)
+    _open(qtbot, link, sim_cell.gripper_port)
+    assert _finish(qtbot, link.query_status()).state == "done"
+    t_mute = time.monotonic()
+    sim_cell.control("gripper_mute", mute=True)
+    qtbot.waitUntil(lambda: bool(lost), timeout=5000)
+    t_lost = time.monotonic()
+    assert "no reply from the gripper for 0.5 s" in lost[0], lost[0]
+    assert sim_cell.truth()["gripper_muted"] is True
+    sim_cell.control("gripper_mute", mute=False)
+    qtbot.waitUntil(lambda: link.state == "connected", timeout=10000)
+    assert _finish(qtbot, link.query_status()).state == "done"
+    print(f"\nsilent gripper reported as a lost link {1000 * (t_lost - t_mute):.0f} ms "
+          "after the mute")
 
 
 def test_port_that_disappears_fails_pending_and_is_reopened(qtbot, make_link, silent_pty):

@@ -21,6 +21,7 @@ def sim(sim_module):
     """The module's cell, reset: robot server up, robot home, seed-7 scene, objects mode."""
     sim_module.control("robot_server", up=True)
     sim_module.control("robot_mute", mute=False)
+    sim_module.control("gripper_mute", mute=False)
     sim_module.control("home")
     sim_module.control("gripper_fault", fault=0)
     sim_module.control("scene", seed=7)

@@ -180,3 +180,15 @@ def test_fault_refuses_motion_until_cleared(sim, port):
     sim.control("gripper_fault", fault=0)
     port.send(gp.Open(3))
     assert port.reply() == gp.Ack(3, "OPEN")
+
+
+def test_muted_gripper_sends_nothing_and_stays_put(sim, port):
+    sim.control("gripper_mute", mute=True)
+    port.send(gp.QueryStatus(1))
+    port.send(gp.Close(2, 10.0))
+    with pytest.raises(AssertionError, match="no reply"):
+        port.reply(timeout=0.5)
+    g = sim.truth()["gripper"]
+    assert sim.truth()["gripper_muted"] is True and (g["state"], g["opening_mm"]) == ("OPEN", 85.0)
+    sim.control("gripper_mute", mute=False)
+    assert port.status(3).state == "OPEN"  # answers again; the lost commands stay lost
