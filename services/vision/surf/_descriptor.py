@@ -49,16 +49,8 @@ class _HaarMaps:
         if hit is not None:
             return hit
         img = self.pyr.level(o)
+        k1, kb, origin = _haar_kernels(hsz)
         m = hsz // 2
-        if hsz % 2 == 0:
-            # even side: centred on pixel corners, taps x-m .. x+m-1 -> origin -0.5
-            k1 = np.r_[-np.ones(m), np.ones(m)].astype(np.float32)
-            origin = -0.5
-        else:
-            # odd side: centred on pixels; the central column / row cancels out
-            k1 = np.r_[-np.ones(m), 0.0, np.ones(m)].astype(np.float32)
-            origin = 0.0
-        kb = np.ones(hsz, np.float32)
         anchor = (m, m)
         dx = self.ws.get(("haar-x", o, hsz), img.shape)
         dy = self.ws.get(("haar-y", o, hsz), img.shape)
@@ -67,6 +59,32 @@ class _HaarMaps:
         out = (dx, dy, origin)
         self.cache[key] = out
         return out
+
+
+_KERNELS: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
+
+
+def _haar_kernels(hsz: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """The 1-D kernels of a Haar wavelet of side ``hsz`` (difference, box) and the map
+    origin they give (:meth:`_HaarMaps.get`); cached."""
+    k = _KERNELS.get(hsz)
+    if k is None:
+        m = hsz // 2
+        if hsz % 2 == 0:
+            # even side: centred on pixel corners, taps x-m .. x+m-1 -> origin -0.5
+            k1 = np.r_[-np.ones(m), np.ones(m)].astype(np.float32)
+        else:
+            # odd side: centred on pixels; the central column / row cancels out
+            k1 = np.r_[-np.ones(m), 0.0, np.ones(m)].astype(np.float32)
+        k = _KERNELS[hsz] = (k1, np.ones(hsz, np.float32), _origin(hsz))
+    return k
+
+
+def _origin(hsz):
+    """Level coordinate of a response map's index 0: -0.5 for even wavelet sides
+    (centred on pixel corners), 0 for odd ones (centred on pixels); scalar or array."""
+    return np.where(np.asarray(hsz) % 2 == 0, -0.5, 0.0) if np.ndim(hsz) else \
+        (-0.5 if hsz % 2 == 0 else 0.0)
 
 
 def _buckets(r: np.ndarray, max_level: int) -> tuple[np.ndarray, np.ndarray]:
@@ -84,12 +102,12 @@ def _grouped(keys: np.ndarray):
     n = keys.size
     if n == 0:
         return
-    if keys[0] == keys[-1] and (n < 3 or np.all(keys == keys[0])):
+    change = np.flatnonzero(keys[1:] != keys[:-1])
+    if change.size == 0:
         yield int(keys[0]), slice(0, n)
         return
-    d = np.diff(keys)
-    if np.all(d >= 0):
-        cuts = [0, *(np.flatnonzero(d) + 1).tolist(), n]
+    if bool((keys[1:] >= keys[:-1]).all()):
+        cuts = [0, *(change + 1).tolist(), n]
         for a, b in zip(cuts[:-1], cuts[1:], strict=True):
             yield int(keys[a]), slice(a, b)
         return
@@ -130,39 +148,44 @@ def _sample(maps: _HaarMaps, o_arr, h_arr, kx, ky, s, q, rot=None, out=None,
     if out is None:
         out = (ws.rows(tag + "dx", n, (mm,)), ws.rows(tag + "dy", n, (mm,)))
     dxo, dyo = out
+    if n == 0:
+        return dxo, dyo
+    # sample coordinates in each keypoint's map, for the whole block at once: level
+    # coordinates (pixel centres at integers) minus the map's origin
+    inv = np.ldexp(1.0, -o_arr)  # 1 / 2**o
+    sg = s * inv
+    px = ws.rows(tag + "px", n, (3,))
+    py = ws.rows(tag + "py", n, (3,))
+    org = _origin(h_arr)
+    px[:, 0] = (kx + 0.5) * inv - 0.5 - org  # (x - (g - 1) / 2) / g
+    py[:, 0] = (ky + 0.5) * inv - 0.5 - org
+    if rot is None:
+        px[:, 1], px[:, 2] = sg, 0.0
+        py[:, 1], py[:, 2] = 0.0, sg
+    else:
+        c, sn = rot[0] * sg, rot[1] * sg
+        px[:, 1], px[:, 2] = c, -sn
+        py[:, 1], py[:, 2] = sn, c
+    mx = np.matmul(px, q, out=ws.rows(tag + "mx", n, (mm,)))
+    my = np.matmul(py, q, out=ws.rows(tag + "my", n, (mm,)))
     key = o_arr * 4096 + h_arr
     for kk, idx in _grouped(key):
         o, hsz = divmod(int(kk), 4096)
-        dxm, dym, origin = maps.get(o, hsz)
-        g = float(1 << o)
-        nb = (idx.stop - idx.start) if isinstance(idx, slice) else idx.size
-        px = np.empty((nb, 3), np.float32)
-        py = np.empty((nb, 3), np.float32)
-        sg = s[idx] / g
-        px[:, 0] = (kx[idx] - (g - 1) * 0.5) / g - origin
-        py[:, 0] = (ky[idx] - (g - 1) * 0.5) / g - origin
-        if rot is None:
-            px[:, 1], px[:, 2] = sg, 0.0
-            py[:, 1], py[:, 2] = 0.0, sg
+        dxm, dym, _ = maps.get(o, hsz)
+        if isinstance(idx, slice):
+            for a in range(idx.start, idx.stop, 30000):  # remap's map size limit: SHRT_MAX
+                r = slice(a, min(idx.stop, a + 30000))
+                cv2.remap(dxm, mx[r], my[r], interp, dst=dxo[r],
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                cv2.remap(dym, mx[r], my[r], interp, dst=dyo[r],
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         else:
-            c, sn = rot[0][idx] * sg, rot[1][idx] * sg
-            px[:, 1], px[:, 2] = c, -sn
-            py[:, 1], py[:, 2] = sn, c
-        mx = np.matmul(px, q, out=ws.rows(tag + "mx", nb, (mm,)))
-        my = np.matmul(py, q, out=ws.rows(tag + "my", nb, (mm,)))
-        for a in range(0, nb, 30000):  # remap's map size limit is SHRT_MAX
-            sl = slice(a, min(nb, a + 30000))
-            if isinstance(idx, slice):
-                rows = slice(idx.start + sl.start, idx.start + sl.stop)
-                cv2.remap(dxm, mx[sl], my[sl], interp, dst=dxo[rows],
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-                cv2.remap(dym, mx[sl], my[sl], interp, dst=dyo[rows],
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            else:
-                dxo[idx[sl]] = cv2.remap(dxm, mx[sl], my[sl], interp,
-                                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-                dyo[idx[sl]] = cv2.remap(dym, mx[sl], my[sl], interp,
-                                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            for a in range(0, idx.size, 30000):
+                r = idx[a:a + 30000]
+                dxo[r] = cv2.remap(dxm, mx[r], my[r], interp,
+                                   borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                dyo[r] = cv2.remap(dym, mx[r], my[r], interp,
+                                   borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     return dxo, dyo
 
 
