@@ -14,6 +14,8 @@ so the caller can connect to ``failed`` after the call returns.
 
 from __future__ import annotations
 
+import math
+import time
 from collections import OrderedDict
 
 from PySide6 import QtCore
@@ -59,6 +61,16 @@ class PendingCommand(QtCore.QObject):
         self.timer = QtCore.QTimer(self)
         self.timer.setSingleShot(True)
         self.payload: object = None  # what the link needs to finish it (e.g. the target)
+        self.sent_at = -math.inf  # monotonic time it was written to the device
+
+    def mark_sent(self) -> None:
+        """Note that the request has just been written to the device."""
+        self.sent_at = time.monotonic()
+
+    def unheard_since_sent(self, last_rx: float) -> bool:
+        """True when the device has sent nothing at all (``last_rx``, monotonic) since
+        this request was written: it is silent, not just ignoring this request."""
+        return last_rx < self.sent_at
 
     def __repr__(self) -> str:
         return f"<PendingCommand {self._kind} #{self._id} {self._state}>"

@@ -306,7 +306,7 @@ class GripperLink(QtCore.QObject):
         ref = weakref.ref(cmd)
         cmd.timer.timeout.connect(lambda: self._timed_out(ref()))
         cmd.timer.start(round(self.settings.command_timeout_s * 1000))
-        cmd.payload = {"sent": time.monotonic()}
+        cmd.mark_sent()
         self.sent_sentences = (self.sent_sentences + [data])[-50:]
         self._port.write(data)
         self._port.flush()
@@ -331,7 +331,7 @@ class GripperLink(QtCore.QObject):
             reason = f"{cmd.kind} #{cmd.id}: fingers not done within {s.motion_timeout_s:g} s"
         else:
             reason = f"no reply to {cmd.kind} #{cmd.id} within {s.command_timeout_s:g} s"
-            if self._last_rx < (cmd.payload or {}).get("sent", -math.inf):
+            if cmd.unheard_since_sent(self._last_rx):
                 # not a byte since this command went out: the port is open but the
                 # gripper is silent (no power, cable off the gripper): a lost link
                 if cmd.kind in ("OPEN", "CLOSE"):

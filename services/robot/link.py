@@ -314,7 +314,8 @@ class RobotLink(QtCore.QObject):
         cid = cmd.id
         cmd.timer.timeout.connect(lambda: self._timed_out(cid))
         cmd.timer.start(round(self.settings.command_timeout_s * 1000))
-        cmd.payload = {"target": target, "sent": time.monotonic()}
+        cmd.payload = {"target": target}
+        cmd.mark_sent()
         self.sent_lines = (self.sent_lines + [line])[-50:]
         self._sock.write(line)
         self._sock.flush()
@@ -337,8 +338,7 @@ class RobotLink(QtCore.QObject):
             reason = f"motion #{cid} not done within {s.motion_timeout_s:g} s"
         else:
             reason = f"no reply to {cmd.kind} #{cid} within {s.command_timeout_s:g} s"
-        sent = (cmd.payload or {}).get("sent", -math.inf)
-        if not (cmd.kind == "MOVEL" and cmd.state == ACCEPTED) and self._last_rx < sent:
+        if not (cmd.kind == "MOVEL" and cmd.state == ACCEPTED) and cmd.unheard_since_sent(self._last_rx):
             # not a byte since this request went out: the controller (or the network to
             # it) has gone silent without closing the connection. Say the link is lost,
             # so nothing waits on it, and connect again.
@@ -433,6 +433,6 @@ class RobotLink(QtCore.QObject):
             self._finish(cmd, pose)
             self.pose_received.emit(pose)
         elif cmd.kind == "PING":
-            self._finish(cmd, time.monotonic() - cmd.payload["sent"])
+            self._finish(cmd, time.monotonic() - cmd.sent_at)
         else:  # STOP
             self._finish(cmd, None)

@@ -51,6 +51,13 @@ def _str(req: dict, key: str) -> str:
     return v
 
 
+def _flag(req: dict, key: str) -> bool:
+    v = req.get(key)
+    if not isinstance(v, bool):
+        raise _Refused(f"{key!r} must be true or false, got {v!r}")
+    return v
+
+
 def _truth(cell, req):
     return cell.truth()
 
@@ -94,18 +101,12 @@ def _teleport(cell, req):
 
 
 def _robot_server(cell, req):
-    up = req.get("up")
-    if not isinstance(up, bool):
-        raise _Refused(f"'up' must be true or false, got {up!r}")
-    cell.set_robot_server(up)
+    cell.set_robot_server(_flag(req, "up"))
     return {"up": cell.robot.up, "port": cell.robot.port}
 
 
 def _robot_mute(cell, req):
-    mute = req.get("mute")
-    if not isinstance(mute, bool):
-        raise _Refused(f"'mute' must be true or false, got {mute!r}")
-    cell.robot.set_muted(mute)
+    cell.robot.set_muted(_flag(req, "mute"))
     return {"muted": cell.robot.muted}
 
 
@@ -126,10 +127,7 @@ def _gripper_inject(cell, req):
 
 
 def _gripper_mute(cell, req):
-    mute = req.get("mute")
-    if not isinstance(mute, bool):
-        raise _Refused(f"'mute' must be true or false, got {mute!r}")
-    cell.gripper.set_muted(mute)
+    cell.gripper.set_muted(_flag(req, "mute"))
     return {"muted": cell.gripper.muted}
 
 
