@@ -109,7 +109,9 @@ def test_worker_takes_only_the_newest_frame_and_never_queues(qtbot):
     assert seqs == sorted(set(seqs)), "each frame at most once, in order"
     # 1000 frames/s against ~10-100 ms per identification: most frames are skipped
     assert worker.frames_skipped > 5 * worker.frames_processed
-    assert all(b - a > 1 for a, b in zip(seqs, seqs[1:], strict=False))
+    # while the camera ran, each result skipped frames (the frozen frame, last, may
+    # follow the one in hand when the camera stopped)
+    assert all(b - a > 1 for a, b in zip(seqs[:-1], seqs[1:-1], strict=False))
     # no backlog: once the camera stops, at most the frame in hand and the frozen one follow
     assert after <= 2
     assert seqs[-1] == frozen
