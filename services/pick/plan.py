@@ -111,7 +111,8 @@ def _axis_jacobian(homography: np.ndarray, point: np.ndarray, column: int) -> np
     return (h[:2, column] * u[2] - u[:2] * h[2, column]) / (u[2] * u[2])
 
 
-def short_axis_image_direction(detection, crop_shape: Sequence[int]) -> np.ndarray:
+def short_axis_image_direction(detection, crop_shape: Sequence[int], *,
+                               short_axis_deg: float | None = None) -> np.ndarray:
     """Unit (2,) image vector along the object's short side at the detected centre.
 
     Parameters
@@ -120,6 +121,10 @@ def short_axis_image_direction(detection, crop_shape: Sequence[int]) -> np.ndarr
         An accepted detection (``angle_deg`` and ``homography`` set).
     crop_shape : (h, w[, 3])
         Shape of the model's crop.
+    short_axis_deg : float, optional, keyword-only
+        The object's short side in crop coordinates (``Model.short_axis_deg``, from its
+        silhouette), mapped through the homography. Without it the crop's own shorter
+        side is taken, which is right only for a box drawn square to the object.
 
     Returns
     -------
@@ -135,6 +140,18 @@ def short_axis_image_direction(detection, crop_shape: Sequence[int]) -> np.ndarr
         raise PlanError(f"detection of {detection.model_name!r} has no angle "
                         f"(reason: {detection.detail})")
     h, w = int(crop_shape[0]), int(crop_shape[1])
+    if short_axis_deg is not None:
+        if not math.isfinite(short_axis_deg):
+            raise PlanError(f"short side direction must be finite, got {short_axis_deg!r}")
+        centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+        a = math.radians(short_axis_deg)
+        d = (math.cos(a) * _axis_jacobian(detection.homography, centre, 0)
+             + math.sin(a) * _axis_jacobian(detection.homography, centre, 1))
+        n = float(np.linalg.norm(d))
+        if not math.isfinite(n) or n == 0:
+            raise PlanError(f"detection of {detection.model_name!r} has a degenerate "
+                            "homography")
+        return d / n
     if w <= h:  # the crop's x axis is the short side: the detection's angle
         a = math.radians(detection.angle_deg)
         return np.array([math.cos(a), math.sin(a)])

@@ -239,6 +239,7 @@ class PickSequence(QtCore.QObject):
         self._view1 = self._view2 = None
         self._det1 = None
         self._crop_shape = None
+        self._short_axis_deg = None
         self._measurement = None
         self._plan = None
         self._grip_force = None
@@ -413,6 +414,7 @@ class PickSequence(QtCore.QObject):
                 return
             self._vision_wait = None
             self._crop_shape = model.crop.shape
+            self._short_axis_deg = model.short_axis_deg
             self._crop = model.crop
             then(result, result.identification.for_model(name))
         self._vision_wait = on_result
@@ -549,7 +551,8 @@ class PickSequence(QtCore.QObject):
             bino_err = str(exc)
         short = None
         try:
-            direction = short_axis_image_direction(self._det1, self._crop_shape)
+            direction = short_axis_image_direction(self._det1, self._crop_shape,
+                                                   short_axis_deg=self._short_axis_deg)
             short = image_direction_on_plane(c1, direction, intrinsics=cal.intrinsics,
                                              T_base_cam=t1, plane_z=tri.base_mm[2])
         except PlanError as exc:

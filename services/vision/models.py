@@ -58,6 +58,7 @@ from services.vision.histogram import (
     hs_bin_index,
     mean_back_projection,
 )
+from services.vision.shape import object_axis
 
 __all__ = [
     "VisionInputError",
@@ -255,6 +256,12 @@ class Model:
         taken out of ``histogram``; None when no background was taken out (a
         first-version model, no room for a ring around the box, or an object with its
         surroundings' colours).
+    short_axis_deg : float or None
+        Direction of the object's short side in crop coordinates (x right, y down),
+        degrees in [0, 180), from its silhouette in the teaching frame
+        (:func:`services.vision.shape.object_axis`); the grasp closes across it. None
+        when the silhouette did not give one (a model taught before it was measured,
+        a square-ish object, no ring around the box): the box's short side is used.
     colour_self_score : float
         Derived, not passed: the mean back projection of ``histogram`` over the crop,
         0–255; a region's colour score is ``TAUGHT_SCORE`` (200) x its mean back
@@ -271,6 +278,7 @@ class Model:
     thresholds: Thresholds = field(default_factory=Thresholds)
     grip_force_n: float = 8.0
     background_share: float | None = None
+    short_axis_deg: float | None = None
     colour_self_score: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -295,6 +303,11 @@ class Model:
         object.__setattr__(self, "roi", tuple(int(v) for v in self.roi))
         object.__setattr__(self, "grip_force_n", float(self.grip_force_n))
         object.__setattr__(self, "background_share", None if bs is None else float(bs))
+        ax = self.short_axis_deg
+        if ax is not None and (isinstance(ax, bool) or not isinstance(ax, (int, float))
+                               or not math.isfinite(ax) or not 0 <= ax < 180):
+            raise VisionInputError(f"short_axis_deg must be in [0, 180) or None, got {ax!r}")
+        object.__setattr__(self, "short_axis_deg", None if ax is None else float(ax))
         # Derived from the crop, so a first-version model (no stored self-score) gets
         # the same as one taught now from the same crop and histogram.
         self_score = mean_back_projection(hs_bin_index(self.crop),
@@ -331,6 +344,13 @@ class Model:
                 "self_score": round(self.colour_self_score, 3),
                 "score": f"{TAUGHT_SCORE:.0f} x mean back projection in the outline / "
                          "self_score",
+            },
+            "shape": {
+                "short_axis_deg": None if self.short_axis_deg is None
+                else round(self.short_axis_deg, 3),
+                "source": "silhouette" if self.short_axis_deg is not None
+                else "teaching box",
+                "frame": "crop pixels, x right, y down, degrees in [0, 180)",
             },
         }
 
@@ -490,10 +510,12 @@ def teach(image: np.ndarray, roi, *, name: str, detector: DetectorSettings,
             f"{detector.name} keypoints; at least {p.min_keypoints} are needed "
             f"({KEYPOINTS_PER_INLIER} x min_inliers {thr.min_inliers}): choose a larger or "
             "more textured region")
+    axis = object_axis(p.crop, p.colour.ring_histogram)
     return Model(name, p.crop, p.roi, created or _now(), detector, p.histogram,
                  len(p.keypoints), thr, grip_force_n,
                  background_share=None if p.colour.background_like
-                 else p.colour.background_share)
+                 else p.colour.background_share,
+                 short_axis_deg=None if axis is None else axis.short_axis_deg)
 
 
 def _folder_slug(name: str) -> str:
@@ -533,7 +555,9 @@ def _model_from_folder(folder: Path) -> Model:
             n_keypoints=int(meta["keypoints"]),
             thresholds=Thresholds(thr["min_inliers"], thr["min_colour_score"], thr["ratio"]),
             grip_force_n=float(meta["grip_force_n"]),
-            background_share=None if share is None else float(share))
+            background_share=None if share is None else float(share),
+            # absent from models saved before the silhouette was measured
+            short_axis_deg=(meta.get("shape") or {}).get("short_axis_deg"))
     except ModelFileError:
         raise
     except (KeyError, TypeError, ValueError, AttributeError) as exc:

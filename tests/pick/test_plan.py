@@ -170,3 +170,16 @@ def test_the_short_side_comes_from_the_crop_axis_that_is_shorter():
         short_axis_image_direction(SimpleNamespace(model_name="m", angle_deg=None,
                                                    homography=None, detail="rejected"),
                                    (64, 32, 3))
+
+
+@pytest.mark.parametrize("axis_deg", [0.0, 25.0, 90.0, 150.0])
+def test_the_short_side_from_the_silhouette_is_carried_through_the_homography(axis_deg):
+    # the model's short side at axis_deg in the crop, the object turned 30 deg in the
+    # image: whatever the crop's shape, the grasp side is at axis_deg + 30
+    d = _detection(30.0)
+    for shape in ((64, 32, 3), (32, 64, 3), (40, 40, 3)):
+        v = short_axis_image_direction(d, shape, short_axis_deg=axis_deg)
+        got = math.degrees(math.atan2(v[1], v[0])) % 180.0
+        assert abs((got - (axis_deg + 30.0) + 90.0) % 180.0 - 90.0) < 1e-6
+    with pytest.raises(PlanError, match="must be finite"):
+        short_axis_image_direction(d, (64, 32, 3), short_axis_deg=float("nan"))

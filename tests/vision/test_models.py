@@ -357,3 +357,43 @@ def test_preview_colour_self_check_warns_about_background(teach_image):
     inside = teach_preview(teach_image, (285, 220, 70, 40), detector=SIFT)
     assert inside.colour.background_like
     assert any("inside a larger object" in p for p in inside.colour_problems())
+
+
+# -- the object's short side (services.vision.shape) ---------------------------------------
+
+def test_short_axis_is_taught_saved_and_loaded(tmp_path):
+    # a yellow card turned 30 deg on a noisy table, boxed loosely: the model keeps the
+    # card's short side (from its silhouette), not the box's
+    rng = np.random.default_rng(2)
+    img = np.clip(rng.normal((170, 190, 200), 6, (360, 480, 3)), 0, 255).astype(np.uint8)
+    card = synthetic.tint(synthetic.print_pattern(1), synthetic.YELLOW)
+    rect = ((240.0, 180.0), (70.0, 150.0), 30.0)
+    pts = cv2.boxPoints(rect).astype(np.float32)
+    h, w = card.shape[:2]
+    warp = cv2.getPerspectiveTransform(
+        np.float32([[0, h - 1], [0, 0], [w - 1, 0], [w - 1, h - 1]]), pts)
+    mask = cv2.warpPerspective(np.full((h, w), 255, np.uint8), warp, (480, 360)) > 0
+    img[mask] = cv2.warpPerspective(card, warp, (480, 360))[mask]
+    x0, y0 = pts.min(0).astype(int) - 15
+    x1, y1 = pts.max(0).astype(int) + 15
+    m = teach(img, (int(x0), int(y0), int(x1 - x0), int(y1 - y0)), name="card",
+              detector=DetectorSettings.of("SIFT"))
+    assert m.short_axis_deg is not None
+    assert abs((m.short_axis_deg - 30.0 + 90.0) % 180.0 - 90.0) < 1.5, m.short_axis_deg
+    lib = ModelLibrary(tmp_path / "lib")
+    folder = lib.add(m)
+    meta = json.loads((folder / "model.json").read_text())
+    assert meta["shape"]["source"] == "silhouette"
+    (back,), problems = lib.load()
+    assert problems == [] and back.short_axis_deg == pytest.approx(m.short_axis_deg, abs=1e-3)
+    # a model saved before the silhouette was measured: no "shape", the box is used
+    del meta["shape"]
+    (folder / "model.json").write_text(json.dumps(meta))
+    (old,), problems = lib.load()
+    assert problems == [] and old.short_axis_deg is None
+    meta["shape"] = {"short_axis_deg": 200.0}
+    (folder / "model.json").write_text(json.dumps(meta))
+    models, problems = lib.load()
+    assert models == [] and "short_axis_deg must be in [0, 180)" in problems[0]
+    with pytest.raises(VisionInputError, match="short_axis_deg"):
+        dataclasses.replace(m, short_axis_deg=float("nan"))
