@@ -165,13 +165,17 @@ class HeadlessCell:
 
 # --------------------------------------------------------------------------- teaching
 
-def teach_from_sim(cell: HeadlessCell, calibration, name: str):
+def teach_from_sim(cell: HeadlessCell, calibration, name: str, *, turn_deg: float = 0.0,
+                   margin: float | None = None):
     """Teach ``name`` from the live simulated camera; returns (Model, message).
 
     The simulator's ground truth says where the object is (teaching only): the scene is
     cleared but for the object, which is put in the middle of the view with its short
-    side along the image x axis; its top face is projected with the *calibrated* camera
-    and the box, shrunk by 3 px, is taught like an operator's box.
+    side along the image x axis (turned ``turn_deg`` from it); its top face is projected
+    with the *calibrated* camera and the box, shrunk by 3 px, is taught like an
+    operator's box. With ``margin`` (a fraction, e.g. 0.25) the box is instead the top
+    face's bounding box grown by that fraction: a loose box, as an operator draws one
+    around a turned object.
     """
     import cv2
 
@@ -196,7 +200,7 @@ def teach_from_sim(cell: HeadlessCell, calibration, name: str):
                                                        calibration.intrinsics.cy, 1.0])
     d = r @ n
     centre = t_base_cam[:3, 3] + (-t_base_cam[2, 3] / d[2]) * d
-    yaw = math.degrees(math.atan2(r[1, 0], r[0, 0]))  # object x (short side) along image x
+    yaw = math.degrees(math.atan2(r[1, 0], r[0, 0])) + float(turn_deg)  # short side along image x
     sim.control("place", name=name, x=float(centre[0]), y=float(centre[1]), yaw_deg=yaw)
     frame = cell.frame_after(time.monotonic() + 0.3)
     c, si = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
@@ -208,8 +212,14 @@ def teach_from_sim(cell: HeadlessCell, calibration, name: str):
     px, _ = cv2.projectPoints(pc.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
                               calibration.intrinsics.matrix, calibration.intrinsics.dist_coeffs)
     px = px.reshape(-1, 2)
-    x0, y0 = np.ceil(px.min(0)).astype(int) + 3
-    x1, y1 = np.floor(px.max(0)).astype(int) - 3
+    if margin is None:
+        x0, y0 = np.ceil(px.min(0)).astype(int) + 3
+        x1, y1 = np.floor(px.max(0)).astype(int) - 3
+    else:
+        lo, hi = px.min(0), px.max(0)
+        grow = (hi - lo) * float(margin) / 2.0
+        x0, y0 = np.floor(lo - grow).astype(int)
+        x1, y1 = np.ceil(hi + grow).astype(int)
     roi = (int(x0), int(y0), int(x1 - x0), int(y1 - y0))
     model = teach(frame.image, roi, name=name, detector=detector_from_settings(s.vision),
                   thresholds=Thresholds.from_settings(s.vision),

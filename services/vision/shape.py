@@ -10,8 +10,8 @@ the box either.
 :func:`object_axis` finds the object's silhouette in the crop as the pixels whose
 colour the surroundings do not have: the back projection of the ring's hue–saturation
 histogram (Swain & Ballard's back projection, used the other way round) is low there.
-A morphological opening removes speckles, a closing joins the object's print to its
-body, the largest connected region is kept, and its minimum-area rectangle (``cv2.minAreaRect``, rotating calipers
+A morphological opening removes speckles and colour fringes, the largest connected
+region is kept with its holes filled (its outer contour), and its minimum-area rectangle (``cv2.minAreaRect``, rotating calipers
 on the convex hull) gives the short side. Qt-free.
 """
 
@@ -100,27 +100,26 @@ def object_axis(crop_bgr: np.ndarray, ring_histogram: np.ndarray | None) -> Obje
     bp = back_project_bins(hs_bin_index(crop), back_projection_lut(hist))
     mask = (bp < BACKGROUND_LEVEL).astype(np.uint8)
     h, w = mask.shape
-    k = max(3, int(round(min(h, w) * 0.08)) | 1)  # about 8 % of the box: joins the print
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-    # speckles first (table pixels of colours the ring happens to lack), then the gaps
-    # of the print: closing first would join the speckles next to the body to it
-    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
+    # speckles off: table pixels of colours the ring happens to lack, and the colour
+    # fringe that JPEG's subsampled chroma leaves around the object's edges
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN,
+                            cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
         return None
     best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    area = int(stats[best, cv2.CC_STAT_AREA])
-    fill = area / float(h * w)
-    if fill < MIN_FILL:
-        return None
-    region = labels == best
+    region = (labels == best).astype(np.uint8)
     border = np.concatenate([region[0], region[-1], region[1:-1, 0], region[1:-1, -1]])
     if border.mean() > MAX_BORDER_SHARE:
         return None  # cut by the box: not the whole object
-    ys, xs = np.nonzero(region)
-    pts = np.stack([xs, ys], axis=1).astype(np.float32)
-    corners = cv2.boxPoints(cv2.minAreaRect(pts))
+    # the outline of the largest region, its holes (print the ring also has) filled
+    contours, _ = cv2.findContours(region, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    outline = max(contours, key=cv2.contourArea)
+    area = float(cv2.contourArea(outline))
+    fill = area / float(h * w)
+    if fill < MIN_FILL:
+        return None
+    corners = cv2.boxPoints(cv2.minAreaRect(outline))
     e1, e2 = corners[1] - corners[0], corners[2] - corners[1]
     l1, l2 = float(np.hypot(*e1)), float(np.hypot(*e2))
     short, long_, side = (e1, e2, l1) if l1 <= l2 else (e2, e1, l2)

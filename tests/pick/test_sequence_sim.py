@@ -74,3 +74,20 @@ def test_a_second_start_while_running_is_refused(cell, model):
     assert not seq.pick(model)
     seq.stop("test over")
     assert not seq.running
+
+
+def test_a_loose_box_around_a_turned_clip_still_grips_across_its_short_side(
+        cell, sim_cell, calibration):
+    # the operator boxed the clip loosely while it lay turned 35 deg in the image: the
+    # box's shorter side is not the clip's, the clip's silhouette is
+    from app.headless_pick import teach_from_sim
+
+    loose, _msg = teach_from_sim(cell, calibration, MODEL, turn_deg=35.0, margin=0.25)
+    assert loose.short_axis_deg is not None
+    cell.vision[1].set_models([loose])
+    before = _obj(sim_cell.truth())
+    res = cell.run_cycle(loose)
+    assert res.success, res.error
+    grip = next(s for s in res.steps if s.name == "grip")
+    opening = float(re.search(r"opening ([\d.]+) mm", grip.detail).group(1))
+    assert opening == pytest.approx(before["width_mm"], abs=2.0)
