@@ -92,6 +92,11 @@ class TeachDialog(QtWidgets.QDialog):
             f"{TAUGHT_SCORE:.0f}, a region with half its colour agreement "
             f"{TAUGHT_SCORE / 2:.0f}. The background is estimated from a ring around the "
             "box and taken out of the colour model.")
+        self.grasp_label = QtWidgets.QLabel()
+        self.grasp_label.setObjectName("teach_grasp")
+        self.grasp_label.setWordWrap(True)
+        self.grasp_label.setToolTip("The magenta line on the crop: the direction the two "
+                                    "fingers close along when this object is picked")
         self.colour_warning = QtWidgets.QLabel()
         self.colour_warning.setObjectName("teach_colour_warning")
         self.colour_warning.setWordWrap(True)
@@ -131,6 +136,7 @@ class TeachDialog(QtWidgets.QDialog):
         lay.addLayout(pictures, 1)
         lay.addWidget(info)
         lay.addWidget(self.colour_label)
+        lay.addWidget(self.grasp_label)
         lay.addWidget(self.colour_warning)
         lay.addLayout(form)
         lay.addWidget(self.message)
@@ -152,6 +158,7 @@ class TeachDialog(QtWidgets.QDialog):
             self.histogram.set_image(None)
             self.crop_label.setText("—")
             self.colour_label.setText("")
+            self.grasp_label.setText("")
             self.colour_warning.hide()
             self._problem = f"Cannot teach this box: {exc}"
             return
@@ -161,6 +168,7 @@ class TeachDialog(QtWidgets.QDialog):
         self.crop_label.setPixmap(self._crop_with_keypoints(p))
         self.histogram.set_image(p.histogram_image)
         self.colour_label.setText(self._colour_text(p))
+        self.grasp_label.setText(self._grasp_text(p))
         warnings = p.colour_problems()
         self.colour_warning.setText("\n".join(warnings))
         self.colour_warning.setVisible(bool(warnings))
@@ -185,6 +193,19 @@ class TeachDialog(QtWidgets.QDialog):
         return (f"Colour self-check: {around} against the object's colour (the taught box "
                 f"{TAUGHT_SCORE:.0f}, min colour {p.min_colour_score:.0f}); {where}.")
 
+    @staticmethod
+    def _grasp_text(p: TeachPreview) -> str:
+        if p.axis is not None:
+            return (f"Grip: the fingers close across the object's short side "
+                    f"({p.axis.short_px:.0f} of {p.axis.long_px:.0f} px), found from its "
+                    "outline in the box (magenta line).")
+        h, w = p.crop.shape[:2]
+        side = "width" if w <= h else "height"
+        return ("Grip: no outline of the whole object was found in this box, so the fingers "
+                f"will close along the box's shorter side (its {side}, magenta line). That "
+                "is right only if the box is square to the object: to have the outline "
+                "used, drag the box around the whole object with some table around it.")
+
     def _crop_with_keypoints(self, p: TeachPreview) -> QtGui.QPixmap:
         h, w = p.crop.shape[:2]
         scale = max(1.0, min(_CROP_VIEW_PX / w, _CROP_VIEW_PX / h)) if max(w, h) < \
@@ -202,6 +223,17 @@ class TeachDialog(QtWidgets.QDialog):
             c = QtCore.QPointF((x + 0.5) * scale, (y + 0.5) * scale)
             r = max(2.0, min(0.5 * float(size) * scale, 12.0))
             painter.drawEllipse(c, r, r)
+        # the grasp: the line the fingers close along, through the object's centre
+        if p.axis is not None:
+            a, half = np.radians(p.axis.short_axis_deg), 0.5 * p.axis.short_px + 6
+            cx, cy = p.axis.centre_px
+        else:
+            a, half = (0.0, 0.5 * w) if w <= h else (np.pi / 2, 0.5 * h)
+            cx, cy = 0.5 * w, 0.5 * h
+        dx, dy = half * np.cos(a), half * np.sin(a)
+        painter.setPen(QtGui.QPen(QtGui.QColor(255, 0, 255), 2.5))
+        painter.drawLine(QtCore.QPointF((cx - dx) * scale, (cy - dy) * scale),
+                         QtCore.QPointF((cx + dx) * scale, (cy + dy) * scale))
         painter.end()
         return pix
 

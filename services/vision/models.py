@@ -58,7 +58,7 @@ from services.vision.histogram import (
     hs_bin_index,
     mean_back_projection,
 )
-from services.vision.shape import object_axis
+from services.vision.shape import ObjectAxis, object_axis
 
 __all__ = [
     "VisionInputError",
@@ -381,6 +381,10 @@ class TeachPreview:
     min_keypoints : int
     min_colour_score : float
         The threshold the model will be saved with.
+    axis : ObjectAxis or None
+        The object's silhouette rectangle in the crop (its short side is where the
+        fingers will close across); None when the box gave none (the box's shorter
+        side is used then).
     enough_keypoints : bool
         Whether the crop has the keypoints needed to identify it later.
     """
@@ -393,6 +397,7 @@ class TeachPreview:
     detector: DetectorSettings
     min_keypoints: int
     min_colour_score: float = Thresholds().min_colour_score
+    axis: ObjectAxis | None = None
 
     @property
     def histogram(self) -> np.ndarray:
@@ -471,7 +476,7 @@ def teach_preview(image: np.ndarray, roi, *, detector: DetectorSettings,
     thr = thresholds or Thresholds()
     return TeachPreview(crop, (x, y, w, h), kps, colour, histogram_image(colour.histogram),
                         detector, KEYPOINTS_PER_INLIER * thr.min_inliers,
-                        thr.min_colour_score)
+                        thr.min_colour_score, object_axis(crop, colour.ring_histogram))
 
 
 def _now() -> str:
@@ -510,7 +515,7 @@ def teach(image: np.ndarray, roi, *, name: str, detector: DetectorSettings,
             f"{detector.name} keypoints; at least {p.min_keypoints} are needed "
             f"({KEYPOINTS_PER_INLIER} x min_inliers {thr.min_inliers}): choose a larger or "
             "more textured region")
-    axis = object_axis(p.crop, p.colour.ring_histogram)
+    axis = p.axis
     return Model(name, p.crop, p.roi, created or _now(), detector, p.histogram,
                  len(p.keypoints), thr, grip_force_n,
                  background_share=None if p.colour.background_like

@@ -57,12 +57,15 @@ class ObjectAxis:
         Sides of the minimum-area rectangle, pixels.
     fill : float
         Silhouette area / crop area.
+    centre_px : (float, float)
+        The rectangle's centre.
     """
 
     short_axis_deg: float
     long_px: float
     short_px: float
     fill: float
+    centre_px: tuple[float, float] = (0.0, 0.0)
 
     @property
     def elongation(self) -> float:
@@ -119,7 +122,8 @@ def object_axis(crop_bgr: np.ndarray, ring_histogram: np.ndarray | None) -> Obje
     fill = area / float(h * w)
     if fill < MIN_FILL:
         return None
-    corners = cv2.boxPoints(cv2.minAreaRect(outline))
+    rect = cv2.minAreaRect(outline)
+    corners = cv2.boxPoints(rect)
     e1, e2 = corners[1] - corners[0], corners[2] - corners[1]
     l1, l2 = float(np.hypot(*e1)), float(np.hypot(*e2))
     short, long_, side = (e1, e2, l1) if l1 <= l2 else (e2, e1, l2)
@@ -130,4 +134,5 @@ def object_axis(crop_bgr: np.ndarray, ring_histogram: np.ndarray | None) -> Obje
         return None
     a = math.degrees(math.atan2(float(short[1]), float(short[0]))) % 180.0
     return ObjectAxis(short_axis_deg=a if a < 180.0 else 0.0, long_px=long_len,
-                      short_px=side, fill=fill)
+                      short_px=side, fill=fill,
+                      centre_px=(float(rect[0][0]), float(rect[0][1])))

@@ -157,3 +157,15 @@ def test_an_unteachable_box_shows_no_colour_check(qtbot, tmp_path):
     dlg, _ = _dialog(qtbot, tmp_path, (600, 400, 100, 100))
     assert dlg.preview is None and dlg.colour_label.text() == ""
     assert _visible_warning(dlg) == ""
+
+
+def test_the_dialog_says_where_the_fingers_will_close(qtbot, tmp_path):
+    # a loose box: the patch's outline is found, its short side is its 120 px height
+    dlg, _ = _dialog(qtbot, tmp_path, (170, 70, 220, 180))
+    axis = dlg.preview.axis
+    assert axis is not None and abs((axis.short_axis_deg - 90.0 + 90.0) % 180.0 - 90.0) < 2.0
+    assert "found from its outline" in dlg.grasp_label.text()
+    # the box is the patch itself: no outline inside it, the box's side is used
+    dlg2, _ = _dialog(qtbot, tmp_path, PATCH)
+    assert dlg2.preview.axis is None
+    assert "box's shorter side (its height" in dlg2.grasp_label.text()
