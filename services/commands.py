@@ -61,16 +61,7 @@ class PendingCommand(QtCore.QObject):
         self.timer = QtCore.QTimer(self)
         self.timer.setSingleShot(True)
         self.payload: object = None  # what the link needs to finish it (e.g. the target)
-        self.sent_at = -math.inf  # monotonic time it was written to the device
-
-    def mark_sent(self) -> None:
-        """Note that the request has just been written to the device."""
-        self.sent_at = time.monotonic()
-
-    def unheard_since_sent(self, last_rx: float) -> bool:
-        """True when the device has sent nothing at all (``last_rx``, monotonic) since
-        this request was written: it is silent, not just ignoring this request."""
-        return last_rx < self.sent_at
+        self.sent_at = -math.inf  # monotonic time it went in flight (CommandTable.add)
 
     def __repr__(self) -> str:
         return f"<PendingCommand {self._kind} #{self._id} {self._state}>"
@@ -141,7 +132,9 @@ class CommandTable:
     """A link's commands in flight, by wire id, and the kinds of the last ones that ended.
 
     Remembering ended ids lets a link tell a late reply (to a command that timed out or
-    failed) from a reply to an id it never sent.
+    failed) from a reply to an id it never sent. The table also keeps when the link
+    last heard from the device (:meth:`heard`), so a timed-out command tells a silent
+    device from one that only ignored it (:meth:`unheard_since_sent`).
 
     Parameters
     ----------
@@ -153,6 +146,7 @@ class CommandTable:
         self._pending: dict[int, PendingCommand] = {}
         self._retired: OrderedDict[int, str] = OrderedDict()
         self._kept = int(retired_kept)
+        self._last_heard = -math.inf
 
     def __len__(self) -> int:
         return len(self._pending)
@@ -161,9 +155,20 @@ class CommandTable:
         return cid in self._pending
 
     def add(self, cmd: PendingCommand) -> None:
-        """Track ``cmd`` under its id (a reused id is no longer a retired one)."""
+        """Track ``cmd`` under its id (a reused id is no longer a retired one), in flight
+        from now (the link writes it next)."""
         self._pending[cmd.id] = cmd
         self._retired.pop(cmd.id, None)
+        cmd.sent_at = time.monotonic()
+
+    def heard(self) -> None:
+        """The device has just sent bytes, or the link has just (re)connected."""
+        self._last_heard = time.monotonic()
+
+    def unheard_since_sent(self, cmd: PendingCommand) -> bool:
+        """True when nothing at all came from the device since ``cmd`` went in flight:
+        the device is silent, not just ignoring this command."""
+        return self._last_heard < cmd.sent_at
 
     def get(self, cid: int) -> PendingCommand | None:
         return self._pending.get(cid)

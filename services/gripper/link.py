@@ -15,7 +15,6 @@ with not a byte received since it was sent) is a lost link too. Nothing is ever 
 from __future__ import annotations
 
 import math
-import time
 import weakref
 from typing import Any, Protocol, runtime_checkable
 
@@ -115,7 +114,6 @@ class GripperLink(QtCore.QObject):
         self._pending = CommandTable(_RETIRED_KEPT)
         self._framer = gp.SentenceFramer()
         self._poll_cmd: PendingCommand | None = None
-        self._last_rx = -math.inf  # monotonic time of the last bytes from the gripper
         self.sent_sentences: list[bytes] = []  # last sentences written (diagnostics)
 
         self._port = _SP(self)
@@ -200,7 +198,7 @@ class GripperLink(QtCore.QObject):
             return
         p.clear()  # drop whatever a previous session left in the buffers
         self._backoff = _FIRST_BACKOFF_S
-        self._last_rx = time.monotonic()
+        self._pending.heard()
         self._set_state("connected")
         self.log.emit("info", f"gripper: port {self._name} open "
                       f"({self.settings.baud} 8N1, no flow control)")
@@ -306,7 +304,6 @@ class GripperLink(QtCore.QObject):
         ref = weakref.ref(cmd)
         cmd.timer.timeout.connect(lambda: self._timed_out(ref()))
         cmd.timer.start(round(self.settings.command_timeout_s * 1000))
-        cmd.mark_sent()
         self.sent_sentences = (self.sent_sentences + [data])[-50:]
         self._port.write(data)
         self._port.flush()
@@ -329,19 +326,19 @@ class GripperLink(QtCore.QObject):
         s = self.settings
         if cmd.state == ACCEPTED and cmd.kind in ("OPEN", "CLOSE"):
             reason = f"{cmd.kind} #{cmd.id}: fingers not done within {s.motion_timeout_s:g} s"
+        elif self._pending.unheard_since_sent(cmd):
+            # not a byte since this command went out: the port is open but the gripper
+            # is silent (no power, cable off the gripper): a lost link
+            if cmd.kind in ("OPEN", "CLOSE"):
+                self.log.emit("warning", f"gripper: sending STOP (best effort) after "
+                                         f"{cmd.kind} #{cmd.id} got no reply")
+                self.stop_fingers()
+            self._drop(f"{LINK_LOST} (no reply from the gripper for "
+                       f"{s.command_timeout_s:g} s; the port is open but silent)",
+                       reopen=True)
+            return
         else:
             reason = f"no reply to {cmd.kind} #{cmd.id} within {s.command_timeout_s:g} s"
-            if cmd.unheard_since_sent(self._last_rx):
-                # not a byte since this command went out: the port is open but the
-                # gripper is silent (no power, cable off the gripper): a lost link
-                if cmd.kind in ("OPEN", "CLOSE"):
-                    self.log.emit("warning", f"gripper: sending STOP (best effort) after "
-                                             f"{cmd.kind} #{cmd.id} got no reply")
-                    self.stop_fingers()
-                self._drop(f"{LINK_LOST} (no reply from the gripper for "
-                           f"{s.command_timeout_s:g} s; the port is open but silent)",
-                           reopen=True)
-                return
         self.log.emit("error", f"gripper: {reason}")
         self._fail(cmd, reason)
         if cmd.kind in ("OPEN", "CLOSE") and cmd.state != PENDING:
@@ -363,7 +360,7 @@ class GripperLink(QtCore.QObject):
     def _on_ready_read(self) -> None:
         data = bytes(self._port.readAll().data())
         if data:
-            self._last_rx = time.monotonic()
+            self._pending.heard()
         for item in self._framer.feed(data):
             if isinstance(item, gp.GripperProtocolError):
                 self._problem(f"bytes from the gripper skipped: {item}")

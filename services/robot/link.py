@@ -22,7 +22,6 @@ Rules it keeps (see ``docs/protocols.md``):
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any, Protocol, runtime_checkable
 
@@ -115,7 +114,6 @@ class RobotLink(QtCore.QObject):
         self._pending = CommandTable(_RETIRED_KEPT)
         self._framer = rp.LineFramer()
         self._poll_cmd: PendingCommand | None = None
-        self._last_rx = -math.inf  # monotonic time of the last bytes from the controller
         self.sent_lines: list[bytes] = []  # last lines written, newest last (diagnostics)
 
         self._sock = QtNetwork.QTcpSocket(self)
@@ -198,7 +196,7 @@ class RobotLink(QtCore.QObject):
     def _on_connected(self) -> None:
         self._connect_timer.stop()
         self._backoff = _FIRST_BACKOFF_S
-        self._last_rx = time.monotonic()
+        self._pending.heard()
         self._sock.setSocketOption(QtNetwork.QAbstractSocket.SocketOption.LowDelayOption, 1)
         self._set_state("connected")
         host, port = self._target or ("?", 0)
@@ -315,7 +313,6 @@ class RobotLink(QtCore.QObject):
         cmd.timer.timeout.connect(lambda: self._timed_out(cid))
         cmd.timer.start(round(self.settings.command_timeout_s * 1000))
         cmd.payload = {"target": target}
-        cmd.mark_sent()
         self.sent_lines = (self.sent_lines + [line])[-50:]
         self._sock.write(line)
         self._sock.flush()
@@ -336,9 +333,7 @@ class RobotLink(QtCore.QObject):
         s = self.settings
         if cmd.kind == "MOVEL" and cmd.state == ACCEPTED:
             reason = f"motion #{cid} not done within {s.motion_timeout_s:g} s"
-        else:
-            reason = f"no reply to {cmd.kind} #{cid} within {s.command_timeout_s:g} s"
-        if not (cmd.kind == "MOVEL" and cmd.state == ACCEPTED) and cmd.unheard_since_sent(self._last_rx):
+        elif self._pending.unheard_since_sent(cmd):
             # not a byte since this request went out: the controller (or the network to
             # it) has gone silent without closing the connection. Say the link is lost,
             # so nothing waits on it, and connect again.
@@ -350,6 +345,8 @@ class RobotLink(QtCore.QObject):
                        f"{s.command_timeout_s:g} s; the connection is open but silent)",
                        reconnect=True)
             return
+        else:
+            reason = f"no reply to {cmd.kind} #{cid} within {s.command_timeout_s:g} s"
         self.log.emit("error", f"robot: {reason}")
         self._fail(cmd, reason)
         if cmd.kind == "MOVEL":
@@ -373,7 +370,7 @@ class RobotLink(QtCore.QObject):
     def _on_ready_read(self) -> None:
         data = bytes(self._sock.readAll().data())
         if data:
-            self._last_rx = time.monotonic()
+            self._pending.heard()
         for item in self._framer.feed(data):
             if isinstance(item, rp.RobotProtocolError):
                 self._problem(f"line from the controller skipped: {item}")
