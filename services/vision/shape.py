@@ -65,7 +65,7 @@ class ObjectAxis:
     long_px: float
     short_px: float
     fill: float
-    centre_px: tuple[float, float] = (0.0, 0.0)
+    centre_px: tuple[float, float]
 
     @property
     def elongation(self) -> float:

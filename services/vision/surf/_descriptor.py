@@ -76,15 +76,14 @@ def _haar_kernels(hsz: int) -> tuple[np.ndarray, np.ndarray, float]:
         else:
             # odd side: centred on pixels; the central column / row cancels out
             k1 = np.r_[-np.ones(m), 0.0, np.ones(m)].astype(np.float32)
-        k = _KERNELS[hsz] = (k1, np.ones(hsz, np.float32), _origin(hsz))
+        k = _KERNELS[hsz] = (k1, np.ones(hsz, np.float32), float(_origin(hsz)))
     return k
 
 
-def _origin(hsz):
-    """Level coordinate of a response map's index 0: -0.5 for even wavelet sides
-    (centred on pixel corners), 0 for odd ones (centred on pixels); scalar or array."""
-    return np.where(np.asarray(hsz) % 2 == 0, -0.5, 0.0) if np.ndim(hsz) else \
-        (-0.5 if hsz % 2 == 0 else 0.0)
+def _origin(hsz) -> np.ndarray:
+    """Level coordinate of a response map's index 0, per wavelet side (int or array):
+    -0.5 for even sides (centred on pixel corners), 0 for odd ones (centred on pixels)."""
+    return np.where(np.asarray(hsz) % 2 == 0, -0.5, 0.0)
 
 
 def _buckets(r: np.ndarray, max_level: int) -> tuple[np.ndarray, np.ndarray]:
