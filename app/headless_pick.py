@@ -165,25 +165,22 @@ class HeadlessCell:
 
 # --------------------------------------------------------------------------- teaching
 
-def teach_from_sim(cell: HeadlessCell, calibration, name: str, *, turn_deg: float = 0.0,
-                   margin: float | None = None):
-    """Teach ``name`` from the live simulated camera; returns (Model, message).
+def place_for_teaching(cell: HeadlessCell, calibration, name: str, *,
+                       turn_deg: float = 0.0):
+    """Clear the simulated scene but for ``name`` and lay it in the middle of the view.
 
-    The simulator's ground truth says where the object is (teaching only): the scene is
-    cleared but for the object, which is put in the middle of the view with its short
-    side along the image x axis (turned ``turn_deg`` from it); its top face is projected
-    with the *calibrated* camera and the box, shrunk by 3 px, is taught like an
-    operator's box. With ``margin`` (a fraction, e.g. 0.25) the box is instead the top
-    face's bounding box grown by that fraction: a loose box, as an operator draws one
-    around a turned object.
+    The object's short side lies along the image x axis, turned ``turn_deg`` from it.
+    Uses the simulator's ground truth (teaching and tests only). Returns
+    ``(frame, corners_px)``: a frame taken after the move, and the object's top face
+    projected with the *calibrated* camera, (4, 2) pixels in the order
+    (-w/2, -l/2), (w/2, -l/2), (w/2, l/2), (-w/2, l/2) of the object's frame, so that
+    corners 0->1 run along its short side.
     """
     import cv2
 
-    from app.vision_wiring import detector_from_settings
     from services.geometry import Pose, invert, pose_to_matrix
-    from services.vision.models import Thresholds, teach
 
-    sim, s = cell.sim, cell.settings
+    sim = cell.sim
     truth = sim.truth()
     objs = {o["name"]: o for o in truth["objects"]}
     if name not in objs:
@@ -211,7 +208,39 @@ def teach_from_sim(cell: HeadlessCell, calibration, name: str, *, turn_deg: floa
     pc = corners @ t_cam_base[:3, :3].T + t_cam_base[:3, 3]
     px, _ = cv2.projectPoints(pc.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
                               calibration.intrinsics.matrix, calibration.intrinsics.dist_coeffs)
-    px = px.reshape(-1, 2)
+    return frame, px.reshape(-1, 2)
+
+
+def teach_from_sim(cell: HeadlessCell, calibration, name: str, *, turn_deg: float = 0.0,
+                   margin: float | None = None):
+    """Teach ``name`` from the live simulated camera; returns (Model, message).
+
+    The object is laid in the middle of the view by :func:`place_for_teaching` (the
+    simulator's ground truth says where it is: teaching only); its top face is projected
+    with the *calibrated* camera and the box, shrunk by 3 px, is taught like an
+    operator's box. With ``margin`` (a fraction, e.g. 0.25) the box is instead the top
+    face's bounding box grown by that fraction: a loose box, as an operator draws one
+    around a turned object.
+    """
+    from app.vision_wiring import detector_from_settings
+    from services.vision.models import Thresholds, teach
+
+    s = cell.settings
+    frame, px = place_for_teaching(cell, calibration, name, turn_deg=turn_deg)
+    roi = loose_box(px, margin)
+    model = teach(frame.image, roi, name=name, detector=detector_from_settings(s.vision),
+                  thresholds=Thresholds.from_settings(s.vision),
+                  grip_force_n=s.gripper.default_force_n)
+    msg = (f"taught {name!r} from the simulated camera: box {roi[2]}x{roi[3]} at "
+           f"({roi[0]}, {roi[1]}), {model.n_keypoints} keypoints; the box was found from the "
+           "simulator's ground truth (teaching only; identification and picking never use it)")
+    return model, msg
+
+
+def loose_box(corners_px, margin: float | None) -> tuple[int, int, int, int]:
+    """The teaching box (x, y, w, h) around projected corners: their bounding box shrunk
+    by 3 px (``margin`` None, a tight box), or grown by the fraction ``margin``."""
+    px = np.asarray(corners_px, dtype=np.float64)
     if margin is None:
         x0, y0 = np.ceil(px.min(0)).astype(int) + 3
         x1, y1 = np.floor(px.max(0)).astype(int) - 3
@@ -220,14 +249,7 @@ def teach_from_sim(cell: HeadlessCell, calibration, name: str, *, turn_deg: floa
         grow = (hi - lo) * float(margin) / 2.0
         x0, y0 = np.floor(lo - grow).astype(int)
         x1, y1 = np.ceil(hi + grow).astype(int)
-    roi = (int(x0), int(y0), int(x1 - x0), int(y1 - y0))
-    model = teach(frame.image, roi, name=name, detector=detector_from_settings(s.vision),
-                  thresholds=Thresholds.from_settings(s.vision),
-                  grip_force_n=s.gripper.default_force_n)
-    msg = (f"taught {name!r} from the simulated camera: box {roi[2]}x{roi[3]} at "
-           f"({roi[0]}, {roi[1]}), {model.n_keypoints} keypoints; the box was found from the "
-           "simulator's ground truth (teaching only; identification and picking never use it)")
-    return model, msg
+    return int(x0), int(y0), int(x1 - x0), int(y1 - y0)
 
 
 # ----------------------------------------------------------------------------- cycles

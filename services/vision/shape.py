@@ -11,8 +11,12 @@ the box either.
 colour the surroundings do not have: the back projection of the ring's hue–saturation
 histogram (Swain & Ballard's back projection, used the other way round) is low there.
 A morphological opening removes speckles and colour fringes, the largest connected
-region is kept with its holes filled (its outer contour), and its minimum-area rectangle (``cv2.minAreaRect``, rotating calipers
-on the convex hull) gives the short side. Qt-free.
+region is kept with its holes filled (its outer contour) and closed, and its minimum-area
+rectangle (``cv2.minAreaRect``, rotating calipers on the convex hull) tells which side is
+the short one. The rectangle turns with every pixel a corner of the silhouette gains or
+loses, so the direction itself is taken from the image's edges along the silhouette: the
+colour gradients there vote for the rectangle's two perpendicular directions
+(``exp(4i theta)``, weighted by gradient energy). Qt-free.
 """
 
 from __future__ import annotations
@@ -36,13 +40,25 @@ MIN_ELONGATION = 1.15
 #: The silhouette must fill at least this share of its minimum-area rectangle: the
 #: objects the gripper takes are boxes seen from above. What a box drawn inside the
 #: object leaves (its print, where the ring holds the object's own colour) is ragged.
-MIN_RECTANGULARITY = 0.8
+#: A whole clip on the stream's JPEG frames fills 0.79-0.88 of it (dark print on its
+#: edge bites into the silhouette); none of 360 boxes drawn inside it reached 0.7.
+MIN_RECTANGULARITY = 0.7
 #: At most this share of the crop's border may lie on the silhouette: an object boxed
 #: whole lies inside its box, touching it at most at a few points.
 MAX_BORDER_SHARE = 0.1
 #: Pixels whose back projection against the ring's histogram (0–255, the ring's most
 #: frequent colour = 255) is at or above this are taken as background.
 BACKGROUND_LEVEL = 32
+#: The image's edge direction replaces the silhouette rectangle's when the two differ by
+#: at most this (the rectangle is off by up to 3 deg on JPEG frames).
+MAX_EDGE_DISAGREEMENT_DEG = 10.0
+#: The edges must agree on one rectangle's directions at least this much (|mean of
+#: exp(4i theta)| weighted by gradient energy; 1 = all edges along two perpendicular
+#: directions, about 0 = no preferred direction).
+MIN_EDGE_COHERENCE = 0.3
+
+_CLOSE_KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
+_BAND_KERNEL = np.ones((7, 7), np.uint8)
 
 
 @dataclass(frozen=True)
@@ -70,6 +86,31 @@ class ObjectAxis:
     @property
     def elongation(self) -> float:
         return self.long_px / max(self.short_px, 1e-9)
+
+
+def _edge_direction(crop: np.ndarray, silhouette: np.ndarray) -> float | None:
+    """Normal direction (degrees, modulo 90) of the image's edges along the silhouette.
+
+    The gradients of the crop's three colour channels (Sobel, after a 1.5 px Gaussian)
+    in a 7 px band on the silhouette's outline vote with their squared magnitude for
+    ``exp(4i theta)``: a rectangle's four sides all point the same way modulo 90 deg, and
+    what else lies in the band (print, the fringe JPEG leaves) points every way and
+    cancels. None if the votes do not agree (:data:`MIN_EDGE_COHERENCE`).
+    """
+    band = cv2.dilate(silhouette, _BAND_KERNEL) - cv2.erode(silhouette, _BAND_KERNEL)
+    img = cv2.GaussianBlur(crop, (0, 0), 1.5).astype(np.float32)
+    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3)
+    sel = band.astype(bool)
+    gx, gy = gx[sel].astype(np.float64), gy[sel].astype(np.float64)
+    energy = gx * gx + gy * gy
+    total = float(energy.sum())
+    if not total > 0:
+        return None
+    vote = complex(np.sum(energy * np.exp(4j * np.arctan2(gy, gx))))
+    if abs(vote) < MIN_EDGE_COHERENCE * total:
+        return None
+    return math.degrees(math.atan2(vote.imag, vote.real)) / 4.0
 
 
 def object_axis(crop_bgr: np.ndarray, ring_histogram: np.ndarray | None) -> ObjectAxis | None:
@@ -115,8 +156,13 @@ def object_axis(crop_bgr: np.ndarray, ring_histogram: np.ndarray | None) -> Obje
     border = np.concatenate([region[0], region[-1], region[1:-1, 0], region[1:-1, -1]])
     if border.mean() > MAX_BORDER_SHARE:
         return None  # cut by the box: not the whole object
-    # the outline of the largest region, its holes (print the ring also has) filled
+    # the outline of the largest region, its holes (print the ring also has) filled, and
+    # the bites that print on the object's edge took out of it closed
     contours, _ = cv2.findContours(region, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    filled = np.zeros_like(region)
+    cv2.drawContours(filled, [max(contours, key=cv2.contourArea)], -1, 1, cv2.FILLED)
+    filled = cv2.morphologyEx(filled, cv2.MORPH_CLOSE, _CLOSE_KERNEL)
+    contours, _ = cv2.findContours(filled, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     outline = max(contours, key=cv2.contourArea)
     area = float(cv2.contourArea(outline))
     fill = area / float(h * w)
@@ -126,13 +172,22 @@ def object_axis(crop_bgr: np.ndarray, ring_histogram: np.ndarray | None) -> Obje
     corners = cv2.boxPoints(rect)
     e1, e2 = corners[1] - corners[0], corners[2] - corners[1]
     l1, l2 = float(np.hypot(*e1)), float(np.hypot(*e2))
-    short, long_, side = (e1, e2, l1) if l1 <= l2 else (e2, e1, l2)
+    short, side = (e1, l1) if l1 <= l2 else (e2, l2)
     long_len = max(l1, l2)
     if long_len / max(side, 1e-9) < MIN_ELONGATION:
         return None
     if area < MIN_RECTANGULARITY * long_len * side:
         return None
     a = math.degrees(math.atan2(float(short[1]), float(short[0]))) % 180.0
+    # the rectangle turns with any pixel the silhouette gains or loses at a corner (about
+    # 1 deg rms on the stream's JPEG, up to 3); the object's straight edges in the image
+    # itself give the direction to a tenth of that. Take it from them when they agree.
+    edge = _edge_direction(crop, filled)
+    if edge is not None:
+        refined = min((edge % 180.0, (edge + 90.0) % 180.0),
+                      key=lambda q: abs((q - a + 90.0) % 180.0 - 90.0))
+        if abs((refined - a + 90.0) % 180.0 - 90.0) <= MAX_EDGE_DISAGREEMENT_DEG:
+            a = refined
     return ObjectAxis(short_axis_deg=a if a < 180.0 else 0.0, long_px=long_len,
                       short_px=side, fill=fill,
                       centre_px=(float(rect[0][0]), float(rect[0][1])))

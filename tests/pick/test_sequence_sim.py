@@ -91,3 +91,27 @@ def test_a_loose_box_around_a_turned_clip_still_grips_across_its_short_side(
     grip = next(s for s in res.steps if s.name == "grip")
     opening = float(re.search(r"opening ([\d.]+) mm", grip.detail).group(1))
     assert opening == pytest.approx(before["width_mm"], abs=2.0)
+
+
+def test_the_short_side_from_the_live_stream_is_within_a_degree(cell, calibration):
+    # the silhouette's rectangle turned with the JPEG stream's ragged corners (1 deg rms,
+    # up to 3 deg, and 1 frame in 8 gave no axis at all): the grasp then closed at 35 mm
+    # on the 32 mm clip. Frames from the real stream, loose boxes, truth from the sim.
+    from app.headless_pick import loose_box, place_for_teaching
+    from services.vision.histogram import colour_model
+    from services.vision.shape import object_axis
+
+    errs = []
+    for i in range(12):
+        turn = (20.0 + 2.5 * i) * (1 if i % 2 else -1)
+        frame, px = place_for_teaching(cell, calibration, MODEL, turn_deg=turn)
+        x, y, w, h = roi = loose_box(px, 0.25)
+        img = frame.image
+        ax = object_axis(img[y:y + h, x:x + w], colour_model(img, roi).ring_histogram)
+        assert ax is not None, (i, turn)
+        side = (px[1] - px[0]) + (px[2] - px[3])
+        true = math.degrees(math.atan2(side[1], side[0])) % 180.0
+        errs.append(abs((ax.short_axis_deg - true + 90.0) % 180.0 - 90.0))
+    print(f"\nshort side on 12 stream frames: max error {max(errs):.2f} deg, "
+          f"mean {sum(errs) / len(errs):.2f}")
+    assert max(errs) < 1.0

@@ -61,18 +61,24 @@ def test_no_answer_without_a_ring_a_square_object_or_an_empty_box():
     assert object_axis(crop, np.full((16, 16), np.nan)) is None
 
 
+@pytest.mark.parametrize("jpeg", [False, True], ids=["render", "jpeg85"])
 @pytest.mark.parametrize("name", ["yellow_clip", "white_clip"])
-def test_clips_rendered_by_the_simulator(name):
-    # loose boxes (10-35 % larger than the clip's image) around clips turned -60..60 deg
+def test_clips_rendered_by_the_simulator(name, jpeg):
+    # loose boxes (10-35 % larger than the clip's image) around clips turned -60..60 deg;
+    # jpeg85: as the console receives them from the simulated camera's stream (quality
+    # 85), whose fringes and blocks once turned the silhouette's rectangle by up to 3 deg
     K, T = default_intrinsics(), home_camera_pose()
     errs = []
-    for seed in range(8):
+    for seed in range(12):
         rng = np.random.default_rng(seed)
         w = World.random(7, n_distractors=0)
         w.objects = [o for o in w.objects if o.name == name]
         w.place(name, 470.0 + rng.uniform(-20, 20), 50.0 + rng.uniform(-20, 20),
                 float(rng.uniform(-60, 60)))
         img = Renderer(K, rng=np.random.default_rng(seed)).render(w, T)
+        if jpeg:
+            ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 85])
+            img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
         o = w.objects[0]
         tm = o.table_matrix()
         top = np.array([project_point(K, T, (tm @ np.r_[p, 1.0])[:3])
@@ -90,7 +96,8 @@ def test_clips_rendered_by_the_simulator(name):
         d = np.array(project_point(K, T, (o.x + 10 * math.cos(a), o.y + 10 * math.sin(a),
                                           o.height_mm))) - c
         errs.append(_axis_err(ax.short_axis_deg, math.degrees(math.atan2(d[1], d[0])) % 180))
-    print(f"\n{name}: short side error over 8 loose boxes, max {max(errs):.2f} deg")
+    print(f"\n{name} ({'jpeg 85' if jpeg else 'render'}): short side error over "
+          f"{len(errs)} loose boxes, max {max(errs):.2f} deg")
     assert max(errs) < 1.0
 
 
