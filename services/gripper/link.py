@@ -10,6 +10,12 @@ truncated sentences and bad checksums from the device are reported on
 every pending command fails with "gripper link lost" and the port is re-opened with
 back-off. A gripper that goes silent behind an open port (a command's reply time passes
 with not a byte received since it was sent) is a lost link too. Nothing is ever re-sent.
+
+"connected" means the gripper answers: an open port says nothing about what is behind
+it (a USB adapter opens with no gripper on its cable), so after opening the port the
+link asks for a status (the handshake) and says "connected" only when a reply comes. A
+port with no answer behind it leaves the link "connecting", with a warning, and the port
+is re-opened with back-off.
 """
 
 from __future__ import annotations
@@ -114,6 +120,7 @@ class GripperLink(QtCore.QObject):
         self._pending = CommandTable(_RETIRED_KEPT)
         self._framer = gp.SentenceFramer()
         self._poll_cmd: PendingCommand | None = None
+        self._hello: PendingCommand | None = None  # the handshake's STATUS, while it runs
         self.sent_sentences: list[bytes] = []  # last sentences written (diagnostics)
 
         self._port = _SP(self)
@@ -130,7 +137,8 @@ class GripperLink(QtCore.QObject):
     # --- port ---------------------------------------------------------------------------
     @property
     def state(self) -> str:
-        """``"disconnected"``, ``"connecting"`` or ``"connected"``."""
+        """``"disconnected"``, ``"connecting"`` (the port is not open yet, or the gripper
+        has not answered the handshake) or ``"connected"`` (the gripper answers)."""
         return self._state
 
     @property
@@ -197,11 +205,29 @@ class GripperLink(QtCore.QObject):
             self._schedule_reopen(f"cannot open {self._name} ({why})")
             return
         p.clear()  # drop whatever a previous session left in the buffers
-        self._backoff = _FIRST_BACKOFF_S
         self._pending.heard()
-        self._set_state("connected")
         self.log.emit("info", f"gripper: port {self._name} open "
-                      f"({self.settings.baud} 8N1, no flow control)")
+                      f"({self.settings.baud} 8N1, no flow control); asking for a status")
+        seq = self._new_seq()
+        hello = self._send(PendingCommand(seq, "STATUS"), gp.QueryStatus(seq), handshake=True)
+        self._hello = hello
+        hello.done.connect(lambda _status: self._handshake_over(hello, None))
+        hello.failed.connect(lambda reason: self._handshake_over(hello, reason))
+
+    def _handshake_over(self, hello: PendingCommand, refusal: str | None) -> None:
+        """The handshake's STATUS ended: a reply of any kind means the gripper answers."""
+        if hello is not self._hello:
+            return
+        self._hello = None
+        if self._state != "connecting" or not self._port.isOpen():
+            return  # ended by a loss or a close, which reported it
+        self._backoff = _FIRST_BACKOFF_S
+        self._set_state("connected")
+        if refusal is None:
+            self.log.emit("info", f"gripper: connected on {self._name} (the gripper answers)")
+        else:
+            self.log.emit("warning", f"gripper: connected on {self._name}, but the gripper "
+                          f"answered the handshake's STATUS with an error: {refusal}")
         self.connected.emit()
         if self._poll_hz > 0 and self._state == "connected":
             self._poll_timer.start()
@@ -216,7 +242,7 @@ class GripperLink(QtCore.QObject):
 
     @QtCore.Slot(_SP.SerialPortError)
     def _on_port_error(self, error) -> None:
-        if error == _SP.SerialPortError.NoError or self._state != "connected":
+        if error == _SP.SerialPortError.NoError or not self._port_in_use():
             return
         why = self._port.errorString()
         if error in _FATAL:
@@ -225,8 +251,12 @@ class GripperLink(QtCore.QObject):
         else:
             self.log.emit("warning", f"gripper: serial port error ({why})")
 
+    def _port_in_use(self) -> bool:
+        """Connected, or open with the handshake running."""
+        return self._state == "connected" or self._hello is not None
+
     def _lost(self, reason: str) -> None:
-        if self._state == "connected":
+        if self._port_in_use():
             self._drop(reason, reopen=True)
 
     def _drop(self, reason: str, *, reopen: bool) -> None:
@@ -289,8 +319,8 @@ class GripperLink(QtCore.QObject):
                 return seq
         raise RuntimeError("all 65535 gripper sequence numbers are pending")
 
-    def _send(self, cmd: PendingCommand, msg) -> PendingCommand:
-        if self._state != "connected":
+    def _send(self, cmd: PendingCommand, msg, *, handshake: bool = False) -> PendingCommand:
+        if self._state != "connected" and not (handshake and self._port.isOpen()):
             cmd.fail_soon(NOT_CONNECTED)
             return cmd
         try:
@@ -324,6 +354,11 @@ class GripperLink(QtCore.QObject):
         if cmd is None or self._pending.get(cmd.id) is not cmd:
             return
         s = self.settings
+        if cmd is self._hello:
+            self._drop(f"port {self._name} is open, but no gripper answered the handshake's "
+                       f"STATUS within {s.command_timeout_s:g} s (is it powered and "
+                       "connected?)", reopen=True)
+            return
         if cmd.state == ACCEPTED and cmd.kind in ("OPEN", "CLOSE"):
             reason = f"{cmd.kind} #{cmd.id}: fingers not done within {s.motion_timeout_s:g} s"
         elif self._pending.unheard_since_sent(cmd):

@@ -8,6 +8,10 @@ The link only moves bytes and times things out; encoding is
 
 Rules it keeps (see ``docs/protocols.md``):
 
+* "connected" means the controller answers: after the TCP connection opens, the link
+  asks for the pose (the handshake) and says "connected" only when a reply comes; a
+  controller that accepts the connection and stays silent leaves the link "connecting",
+  with a warning, and the link tries again with back-off;
 * every command has a fresh id, unique for the life of the link object (never reused,
   not even across reconnects);
 * a motion target is checked before anything is written; a refused one is never sent;
@@ -114,6 +118,8 @@ class RobotLink(QtCore.QObject):
         self._pending = CommandTable(_RETIRED_KEPT)
         self._framer = rp.LineFramer()
         self._poll_cmd: PendingCommand | None = None
+        self._hello: PendingCommand | None = None  # the handshake's POSE, while it runs
+        self._tcp_open = False  # the socket is connected (the handshake may still run)
         self.sent_lines: list[bytes] = []  # last lines written, newest last (diagnostics)
 
         self._sock = QtNetwork.QTcpSocket(self)
@@ -136,7 +142,8 @@ class RobotLink(QtCore.QObject):
     # --- connection ---------------------------------------------------------------------
     @property
     def state(self) -> str:
-        """``"disconnected"``, ``"connecting"`` or ``"connected"``."""
+        """``"disconnected"``, ``"connecting"`` (no TCP connection yet, or the controller
+        has not answered the handshake) or ``"connected"`` (the controller answers)."""
         return self._state
 
     @property
@@ -177,6 +184,7 @@ class RobotLink(QtCore.QObject):
         if not self._want or self._target is None:
             return
         self._sock.abort()
+        self._tcp_open = False
         self._framer.clear()
         self._set_state("connecting")
         host, port = self._target
@@ -194,13 +202,32 @@ class RobotLink(QtCore.QObject):
 
     @QtCore.Slot()
     def _on_connected(self) -> None:
+        """TCP is up: ask for the pose; the link is connected when the controller answers."""
         self._connect_timer.stop()
-        self._backoff = _FIRST_BACKOFF_S
+        self._tcp_open = True
         self._pending.heard()
         self._sock.setSocketOption(QtNetwork.QAbstractSocket.SocketOption.LowDelayOption, 1)
-        self._set_state("connected")
+        cid = self._new_id()
+        hello = self._send(PendingCommand(cid, "POSE"), rp.GetPose(cid), handshake=True)
+        self._hello = hello
+        hello.done.connect(lambda _pose: self._handshake_over(hello, None))
+        hello.failed.connect(lambda reason: self._handshake_over(hello, reason))
+
+    def _handshake_over(self, hello: PendingCommand, refusal: str | None) -> None:
+        """The handshake's POSE ended: a reply of any kind means the controller answers."""
+        if hello is not self._hello:
+            return
+        self._hello = None
+        if self._state != "connecting" or not self._tcp_open:
+            return  # ended by a loss or a close, which reported it
         host, port = self._target or ("?", 0)
-        self.log.emit("info", f"robot: connected to {host}:{port}")
+        self._backoff = _FIRST_BACKOFF_S
+        self._set_state("connected")
+        if refusal is None:
+            self.log.emit("info", f"robot: connected to {host}:{port}")
+        else:
+            self.log.emit("warning", f"robot: connected to {host}:{port}, but the controller "
+                          f"answered the handshake's POSE with an error: {refusal}")
         self.connected.emit()
         if self._poll_hz and self._state == "connected":
             self._poll_timer.start()
@@ -225,13 +252,13 @@ class RobotLink(QtCore.QObject):
 
     @QtCore.Slot()
     def _on_socket_disconnected(self) -> None:
-        if self._state == "connected":
+        if self._state == "connected" or self._tcp_open:
             self._drop(f"{LINK_LOST} (the controller closed the connection)", reconnect=True)
 
     @QtCore.Slot(QtNetwork.QAbstractSocket.SocketError)
     def _on_socket_error(self, _error) -> None:
         why = self._sock.errorString()
-        if self._state == "connected":
+        if self._state == "connected" or self._tcp_open:
             self._drop(f"{LINK_LOST} ({why})", reconnect=True)
         elif self._state == "connecting":
             self._connect_timer.stop()
@@ -243,6 +270,7 @@ class RobotLink(QtCore.QObject):
         was_connected = self._state == "connected"
         self._connect_timer.stop()
         self._poll_timer.stop()
+        self._tcp_open = False
         self._set_state("disconnected")
         for cmd in self._pending.drain():
             cmd.mark_failed(reason)
@@ -299,8 +327,8 @@ class RobotLink(QtCore.QObject):
         return cid
 
     def _send(self, cmd: PendingCommand, req: rp.Request, *,
-              target: Pose | None = None) -> PendingCommand:
-        if self._state != "connected":
+              target: Pose | None = None, handshake: bool = False) -> PendingCommand:
+        if self._state != "connected" and not (handshake and self._tcp_open):
             cmd.fail_soon(NOT_CONNECTED)
             return cmd
         try:
@@ -331,6 +359,12 @@ class RobotLink(QtCore.QObject):
         if cmd is None:
             return
         s = self.settings
+        if cmd is self._hello:
+            host, port = self._target or ("?", 0)
+            self._drop(f"{host}:{port} accepted the connection, but no controller answered "
+                       f"the handshake's POSE within {s.command_timeout_s:g} s",
+                       reconnect=True)
+            return
         if cmd.kind == "MOVEL" and cmd.state == ACCEPTED:
             reason = f"motion #{cid} not done within {s.motion_timeout_s:g} s"
         elif self._pending.unheard_since_sent(cmd):

@@ -53,6 +53,20 @@ class SilentPty:
     def write(self, data: bytes) -> None:
         os.write(self.master, data)
 
+    def answer_handshake(self) -> None:
+        """Answer the link's handshake (its first STATUS) with an open, empty status, and
+        forget what was read, so that ``peek()`` shows only what comes after."""
+        from services.gripper import protocol as gp
+
+        data = self.peek()
+        start = data.find(b"$STATUS")
+        end = data.find(b"\n", start)
+        if start < 0 or end < 0:
+            raise AssertionError(f"no STATUS from the link yet, only {data!r}")
+        hello = gp.decode_command(data[start:end + 1])
+        self.write(gp.encode(gp.Status(hello.seq, 85.0, 0.0, False, 0, "OPEN")))
+        self._seen = data[end + 1:]
+
     def close(self) -> None:
         if self.master >= 0:
             os.close(self.master)

@@ -18,6 +18,24 @@ def _open(qtbot, link, port):
     qtbot.waitUntil(lambda: link.state == "connected", timeout=5000)
 
 
+def _open_silent(qtbot, link, pty):
+    """Open the silent pty, answer the link's handshake for the device, wait: connected.
+
+    If a loaded machine delays the answer past a short ``command_timeout_s``, the link
+    tries again and the next handshake is answered."""
+    link.open_port(pty.name)
+    deadline = time.monotonic() + 10.0
+    while link.state != "connected":
+        assert time.monotonic() < deadline, f"link never connected: {link.state}"
+        qtbot.waitUntil(lambda: b"$STATUS" in pty.peek() and b"\n" in pty.peek(),
+                        timeout=5000)
+        pty.answer_handshake()
+        try:
+            qtbot.waitUntil(lambda: link.state == "connected", timeout=1000)
+        except qtbot.TimeoutError:
+            pass
+
+
 def _finish(qtbot, cmd, timeout=5000):
     qtbot.waitUntil(lambda: cmd.finished, timeout=timeout)
     return cmd
@@ -76,7 +94,7 @@ def test_force_out_of_range_refused_and_nothing_sent(qtbot, make_link, sim_cell)
         assert "(0, 40] N" in failed.args[0] and repr(force) in failed.args[0]
         assert "nothing sent" in failed.args[0]
     qtbot.wait(100)
-    assert link.sent_sentences == []
+    assert link.sent_sentences == [gp.encode(gp.QueryStatus(1))]  # the handshake's only
     assert sim_cell.truth()["gripper"]["state"] == "OPEN"
     edge = _finish(qtbot, link.close_fingers(40.0))  # the top of the range is allowed
     assert edge.state == "done" and edge.result.state == "EMPTY"
@@ -164,7 +182,7 @@ def test_seq_wraps_after_65535(qtbot, make_link, sim_cell):
 
 def test_seq_skips_numbers_still_pending(qtbot, make_link, silent_pty):
     link = make_link(command_timeout_s=5.0)
-    _open(qtbot, link, silent_pty.name)
+    _open_silent(qtbot, link, silent_pty)
     first = link.query_status()
     link._next_seq = first.id  # wrapped round to a number still in use
     second = link.query_status()
@@ -178,7 +196,7 @@ def test_unanswered_command_times_out_and_a_late_reply_is_only_logged(qtbot, mak
     problems, logs = [], []
     link.protocol_error.connect(problems.append)
     link.log.connect(lambda lvl, msg: logs.append(msg))
-    _open(qtbot, link, silent_pty.name)
+    _open_silent(qtbot, link, silent_pty)
     first, second = link.query_status(), link.query_status()
     qtbot.waitUntil(lambda: silent_pty.peek() == gp.encode(gp.QueryStatus(first.id))
                     + gp.encode(gp.QueryStatus(second.id)), timeout=2000)
@@ -195,11 +213,39 @@ def test_a_silent_device_behind_an_open_port_is_a_lost_link(qtbot, make_link, si
     link = make_link(command_timeout_s=0.3)
     lost = []
     link.disconnected.connect(lost.append)
-    _open(qtbot, link, silent_pty.name)
+    _open_silent(qtbot, link, silent_pty)
     cmd = _finish(qtbot, link.query_status(), timeout=3000)
     assert cmd.state == "failed" and cmd.reason.startswith("gripper link lost"), cmd.reason
     assert "no reply from the gripper for 0.3 s" in cmd.reason
     assert lost == [cmd.reason] and link.state != "connected"
+
+
+def test_a_port_with_no_gripper_behind_it_is_never_called_connected(
+        qtbot, make_link, silent_pty):
+    # a USB serial adapter opens whether or not a gripper is on its cable
+    link = make_link(command_timeout_s=0.3)
+    states, connected, logs = [], [], []
+    link.state_changed.connect(states.append)
+    link.connected.connect(lambda: connected.append(True))
+    link.log.connect(lambda lvl, msg: logs.append((lvl, msg)))
+    link.open_port(silent_pty.name)
+    qtbot.waitUntil(lambda: sum("no gripper answered" in m for _, m in logs) >= 3,
+                    timeout=5000)
+    assert connected == [] and "connected" not in states and link.state != "connected"
+    warned = [(lvl, m) for lvl, m in logs if "no gripper answered" in m]
+    assert all(lvl == "warning" for lvl, _ in warned)
+    assert (f"port {silent_pty.name} is open, but no gripper answered the handshake's STATUS "
+            "within 0.3 s (is it powered and connected?)") in warned[0][1]
+    assert [m.rsplit(" in ", 1)[1] for _, m in warned[:3]] == ["0.2 s", "0.4 s", "0.4 s"]
+    assert _finish(qtbot, link.query_status()).reason == "gripper link not connected"
+    # the gripper is switched on: the next attempt's handshake is answered
+    silent_pty.peek()
+    silent_pty._seen = b""  # what the unanswered attempts sent
+    qtbot.waitUntil(lambda: b"$STATUS" in silent_pty.peek() and b"\n" in silent_pty.peek(),
+                    timeout=5000)
+    silent_pty.answer_handshake()
+    qtbot.waitUntil(lambda: link.state == "connected", timeout=5000)
+    assert connected == [True]
 
 
 def test_muted_simulated_gripper_is_lost_then_found_again(qtbot, make_link, sim_cell):
@@ -225,7 +271,7 @@ def test_port_that_disappears_fails_pending_and_is_reopened(qtbot, make_link, si
     link = make_link(command_timeout_s=5.0)
     logs = []
     link.log.connect(lambda lvl, msg: logs.append(msg))
-    _open(qtbot, link, silent_pty.name)
+    _open_silent(qtbot, link, silent_pty)
     cmd = link.open_fingers()
     failed_at = []
     cmd.failed.connect(lambda why: failed_at.append(time.monotonic()))

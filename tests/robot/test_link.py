@@ -86,7 +86,7 @@ def test_unsafe_targets_refused_and_nothing_sent(qtbot, make_link, sim_cell):
             pass
         assert words in failed.args[0] and "nothing sent" in failed.args[0], failed.args
     qtbot.wait(100)
-    assert link.sent_lines == []
+    assert link.sent_lines == [b"1 POSE\n"]  # the handshake's, and nothing else
     truth = sim_cell.truth()
     assert truth["flange"] == before and not truth["moving"]
     assert _movel_lines_in_sim_log(sim_cell) == 0
@@ -182,8 +182,27 @@ def test_pose_polling_feeds_pose_received(qtbot, make_link, sim_cell):
 # --- a scripted controller: what the simulator never does -----------------------------
 
 def _ok_everything(line: bytes) -> list[bytes]:
-    rid = line.split()[0].decode()
+    rid, kind = line.split()[0].decode(), line.split()[1:2]
+    if kind == [b"POSE"]:
+        return [f"OK {rid} 450 0 400 180 0 0\n".encode()]
     return [f"OK {rid}\n".encode()]
+
+
+def _handshake_then(respond):
+    """A controller that answers the link's handshake (its first POSE), then ``respond``s."""
+    state = {"greeted": False}
+
+    def _respond(line: bytes) -> list[bytes]:
+        if not state["greeted"] and line.split()[1:2] == [b"POSE"]:
+            state["greeted"] = True
+            return [f"OK {line.split()[0].decode()} 450 0 400 180 0 0\n".encode()]
+        return respond(line)
+
+    return _respond
+
+
+def _silent(_line: bytes) -> list[bytes]:
+    return []
 
 
 def test_garbage_and_unsolicited_replies_are_reported_and_the_link_stays_up(
@@ -235,7 +254,7 @@ def test_no_reply_times_out_and_a_late_reply_is_only_logged(qtbot, make_link, sc
 
 def test_a_silent_controller_is_a_lost_link(qtbot, make_link, scripted):
     # the connection stays open but nothing comes back: the link must not look connected
-    peer = scripted(lambda line: [])
+    peer = scripted(_handshake_then(_silent))
     link = make_link(command_timeout_s=0.3, reconnect_max_s=0.5)
     lost = []
     link.disconnected.connect(lost.append)
@@ -246,6 +265,45 @@ def test_a_silent_controller_is_a_lost_link(qtbot, make_link, scripted):
     assert lost and lost[0] == cmd.reason and link.state != "connected"
 
 
+def test_a_controller_that_never_answers_is_never_called_connected(
+        qtbot, make_link, scripted):
+    # the port accepts TCP connections but nothing behind it speaks the protocol (a
+    # controller still booting, the wrong port): "connected" would be a lie
+    peer = scripted(_silent)
+    link = make_link(command_timeout_s=0.3, reconnect_max_s=0.4)
+    states, connected, logs = [], [], []
+    link.state_changed.connect(states.append)
+    link.connected.connect(lambda: connected.append(True))
+    link.log.connect(lambda lvl, msg: logs.append((lvl, msg)))
+    link.connect_to(*peer.address)
+    qtbot.waitUntil(lambda: sum("no controller answered" in m for _, m in logs) >= 3,
+                    timeout=5000)
+    assert connected == [] and "connected" not in states and link.state != "connected"
+    warned = [m for lvl, m in logs if "no controller answered" in m]
+    assert all(lvl == "warning" for lvl, m in logs if "no controller answered" in m)
+    assert (f"{peer.address[0]}:{peer.address[1]} accepted the connection, but no controller "
+            "answered the handshake's POSE within 0.3 s") in warned[0]
+    # every attempt asked once, on a connection of its own, and the back-off grew
+    assert [line.split()[1] for line in peer.received][:3] == [b"POSE"] * 3
+    assert [m.rsplit(" in ", 1)[1] for m in warned[:3]] == ["0.2 s", "0.4 s", "0.4 s"]
+    cmd = _finish(qtbot, link.ping())
+    assert cmd.reason == "robot link not connected"
+    # the controller wakes up: the next attempt is answered and the link is connected
+    peer.respond = _ok_everything
+    qtbot.waitUntil(lambda: link.state == "connected", timeout=5000)
+    assert connected == [True]
+
+
+def test_a_controller_that_refuses_the_handshake_still_answers(qtbot, make_link, scripted):
+    peer = scripted(lambda line: [f"ERR {line.split()[0].decode()} 500 booting\n".encode()])
+    link = make_link()
+    logs = []
+    link.log.connect(lambda lvl, msg: logs.append((lvl, msg)))
+    _connect(qtbot, link, peer.address)
+    assert any(lvl == "warning" and "answered the handshake's POSE with an error" in m
+               and "500 (INTERNAL) booting" in m for lvl, m in logs), logs
+
+
 def test_motion_without_done_times_out_and_sends_stop(qtbot, make_link, scripted):
     peer = scripted(_ok_everything)  # OKs the MOVEL, never says DONE
     link = make_link(motion_timeout_s=0.4)
@@ -254,7 +312,7 @@ def test_motion_without_done_times_out_and_sends_stop(qtbot, make_link, scripted
     assert move.state == "failed"
     assert move.reason == f"motion #{move.id} not done within 0.4 s"
     qtbot.waitUntil(lambda: any(b"STOP" in line for line in peer.received), timeout=2000)
-    assert [line.split()[1] for line in peer.received] == [b"MOVEL", b"STOP"]
+    assert [line.split()[1] for line in peer.received] == [b"POSE", b"MOVEL", b"STOP"]
 
 
 def test_bad_pose_reply_fails_the_command(qtbot, make_link, scripted):
@@ -266,7 +324,7 @@ def test_bad_pose_reply_fails_the_command(qtbot, make_link, scripted):
 
 
 def test_peer_hang_up_fails_pending_and_backs_off(qtbot, make_link, scripted):
-    peer = scripted(lambda line: [])
+    peer = scripted(_handshake_then(_silent))
     link = make_link(reconnect_max_s=0.4)
     logs = []
     link.log.connect(lambda lvl, msg: logs.append(msg))
@@ -282,7 +340,7 @@ def test_peer_hang_up_fails_pending_and_backs_off(qtbot, make_link, scripted):
 
 
 def test_close_fails_pending_and_stops_reconnecting(qtbot, make_link, scripted):
-    peer = scripted(lambda line: [])
+    peer = scripted(_handshake_then(_silent))
     link = make_link()
     _connect(qtbot, link, peer.address)
     cmd = link.ping()
