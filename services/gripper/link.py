@@ -21,12 +21,12 @@ is re-opened with back-off.
 from __future__ import annotations
 
 import math
-import weakref
 from typing import Any, Protocol, runtime_checkable
 
 from PySide6 import QtCore, QtSerialPort
 
-from services.commands import ACCEPTED, PENDING, CommandTable, PendingCommand
+from services.commands import PENDING, PendingCommand
+from services.device_link import FIRST_BACKOFF_S, DeviceLink
 from services.gripper import protocol as gp
 from services.settings import GripperSettings
 
@@ -35,7 +35,6 @@ __all__ = ["GripperLinkLike", "GripperLink", "NOT_CONNECTED", "LINK_LOST", "LINK
 NOT_CONNECTED = "gripper link not connected"
 LINK_LOST = "gripper link lost"
 LINK_CLOSED = "gripper link closed"
-_FIRST_BACKOFF_S = 0.2
 _RETIRED_KEPT = 256
 
 _SP = QtSerialPort.QSerialPort
@@ -80,7 +79,7 @@ def _describe_nak(rep: gp.Nak) -> str:
     return f"NAK {rep.seq} {rep.code} ({name}) {rep.text}".rstrip()
 
 
-class GripperLink(QtCore.QObject):
+class GripperLink(DeviceLink):
     """Gripper link over a serial port (a real RS-232 device or the simulator's pty).
 
     Parameters
@@ -100,89 +99,59 @@ class GripperLink(QtCore.QObject):
     status_received(object Status), log(str level, str message), protocol_error(str)
     """
 
-    connected = QtCore.Signal()
-    disconnected = QtCore.Signal(str)
-    state_changed = QtCore.Signal(str)
     status_received = QtCore.Signal(object)
-    log = QtCore.Signal(str, str)
-    protocol_error = QtCore.Signal(str)
+
+    DEVICE = "gripper"
+    LINK_LOST = LINK_LOST
+    NOT_CONNECTED = NOT_CONNECTED
+    MOTIONS = frozenset({"OPEN", "CLOSE"})
 
     def __init__(self, settings: GripperSettings, *, poll_status_hz: float | None = 10.0,
                  reopen_max_s: float = 5.0, parent: QtCore.QObject | None = None) -> None:
-        super().__init__(parent)
-        self.settings = settings
+        super().__init__(settings, retired_kept=_RETIRED_KEPT, framer=gp.SentenceFramer(),
+                         encode=gp.encode, encode_error=gp.GripperProtocolError, poll_hz=poll_status_hz,
+                         parent=parent)
         self.reopen_max_s = float(reopen_max_s)
-        self._state = "disconnected"
         self._name: str | None = None
-        self._want = False
-        self._backoff = _FIRST_BACKOFF_S
         self._next_seq = 1
-        self._pending = CommandTable(_RETIRED_KEPT)
-        self._framer = gp.SentenceFramer()
-        self._poll_cmd: PendingCommand | None = None
-        self._hello: PendingCommand | None = None  # the handshake's STATUS, while it runs
-        self.sent_sentences: list[bytes] = []  # last sentences written (diagnostics)
 
-        self._port = _SP(self)
+        self._port = self._io = _SP(self)
         self._port.readyRead.connect(self._on_ready_read)
         self._port.errorOccurred.connect(self._on_port_error)
-        self._reopen_timer = QtCore.QTimer(self)
-        self._reopen_timer.setSingleShot(True)
-        self._reopen_timer.timeout.connect(self._attempt)
-        self._poll_timer = QtCore.QTimer(self)
-        self._poll_timer.timeout.connect(self._poll)
-        self._poll_hz = 0.0
-        self.set_status_polling(poll_status_hz)
 
     # --- port ---------------------------------------------------------------------------
-    @property
-    def state(self) -> str:
-        """``"disconnected"``, ``"connecting"`` (the port is not open yet, or the gripper
-        has not answered the handshake) or ``"connected"`` (the gripper answers)."""
-        return self._state
-
     @property
     def port_name(self) -> str | None:
         return self._name
 
     @property
-    def pending_count(self) -> int:
-        return len(self._pending)
+    def sent_sentences(self) -> list[bytes]:
+        """The last sentences written (up to 50), newest last (diagnostics)."""
+        return list(self._sent)
 
     def open_port(self, name: str) -> None:
         """Open serial device ``name`` and keep re-opening it until :meth:`close`."""
         if not name:
             raise ValueError("gripper serial port name is empty")
         if self._state != "disconnected":
-            self._drop(f"{LINK_LOST} (switching to {name})", reopen=False)
+            self._drop(f"{LINK_LOST} (switching to {name})", retry=False)
         self._name = str(name)
         self._want = True
-        self._backoff = _FIRST_BACKOFF_S
+        self._backoff = FIRST_BACKOFF_S
         self._attempt()
 
     def close(self) -> None:
         """Close the port and stop re-opening; pending commands fail "gripper link closed"."""
         self._want = False
-        self._reopen_timer.stop()
+        self._retry_timer.stop()
         if self._state != "disconnected":
-            self._drop(LINK_CLOSED, reopen=False)
+            self._drop(LINK_CLOSED, retry=False)
         if self._port.isOpen():
             self._port.close()
 
     def set_status_polling(self, hz: float | None) -> None:
         """Ask for a status ``hz`` times a second while connected; None or 0 stops it."""
-        self._poll_hz = float(hz or 0.0)
-        if self._poll_hz > 0:
-            self._poll_timer.setInterval(max(1, round(1000.0 / self._poll_hz)))
-            if self._state == "connected":
-                self._poll_timer.start()
-        else:
-            self._poll_timer.stop()
-
-    def _set_state(self, state: str) -> None:
-        if state != self._state:
-            self._state = state
-            self.state_changed.emit(state)
+        self._set_polling(hz)
 
     @QtCore.Slot()
     def _attempt(self) -> None:
@@ -202,47 +171,16 @@ class GripperLink(QtCore.QObject):
         if not p.open(QtCore.QIODevice.OpenModeFlag.ReadWrite):
             why = p.errorString()
             self._set_state("disconnected")
-            self._schedule_reopen(f"cannot open {self._name} ({why})")
+            self._schedule_retry(f"cannot open {self._name} ({why})")
             return
         p.clear()  # drop whatever a previous session left in the buffers
-        self._pending.heard()
         self.log.emit("info", f"gripper: port {self._name} open "
                       f"({self.settings.baud} 8N1, no flow control); asking for a status")
-        seq = self._new_seq()
-        hello = self._send(PendingCommand(seq, "STATUS"), gp.QueryStatus(seq), handshake=True)
-        self._hello = hello
-        hello.done.connect(lambda _status: self._handshake_over(hello, None))
-        hello.failed.connect(lambda reason: self._handshake_over(hello, reason))
-
-    def _handshake_over(self, hello: PendingCommand, refusal: str | None) -> None:
-        """The handshake's STATUS ended: a reply of any kind means the gripper answers."""
-        if hello is not self._hello:
-            return
-        self._hello = None
-        if self._state != "connecting" or not self._port.isOpen():
-            return  # ended by a loss or a close, which reported it
-        self._backoff = _FIRST_BACKOFF_S
-        self._set_state("connected")
-        if refusal is None:
-            self.log.emit("info", f"gripper: connected on {self._name} (the gripper answers)")
-        else:
-            self.log.emit("warning", f"gripper: connected on {self._name}, but the gripper "
-                          f"answered the handshake's STATUS with an error: {refusal}")
-        self.connected.emit()
-        if self._poll_hz > 0 and self._state == "connected":
-            self._poll_timer.start()
-
-    def _schedule_reopen(self, why: str) -> None:
-        if not self._want:
-            return
-        delay = self._backoff
-        self._backoff = min(self._backoff * 2.0, self.reopen_max_s)
-        self.log.emit("warning", f"gripper: {why}; re-opening in {delay:g} s")
-        self._reopen_timer.start(round(delay * 1000))
+        self._begin_handshake()
 
     @QtCore.Slot(_SP.SerialPortError)
     def _on_port_error(self, error) -> None:
-        if error == _SP.SerialPortError.NoError or not self._port_in_use():
+        if error == _SP.SerialPortError.NoError or not self._in_use():
             return
         why = self._port.errorString()
         if error in _FATAL:
@@ -251,28 +189,44 @@ class GripperLink(QtCore.QObject):
         else:
             self.log.emit("warning", f"gripper: serial port error ({why})")
 
-    def _port_in_use(self) -> bool:
-        """Connected, or open with the handshake running."""
-        return self._state == "connected" or self._hello is not None
+    # --- the transport and the words, for DeviceLink ------------------------------------
+    def _transport_open(self) -> bool:
+        return self._port.isOpen()
 
-    def _lost(self, reason: str) -> None:
-        if self._port_in_use():
-            self._drop(reason, reopen=True)
-
-    def _drop(self, reason: str, *, reopen: bool) -> None:
-        was_connected = self._state == "connected"
-        self._poll_timer.stop()
-        self._set_state("disconnected")
-        for cmd in self._pending.drain():
-            cmd.mark_failed(reason)
-        self._poll_cmd = None
+    def _close_transport(self) -> None:
         if self._port.isOpen():
             self._port.close()
-        if was_connected:
-            self.log.emit("error" if reopen else "info", f"gripper: {reason}")
-            self.disconnected.emit(reason)
-        if reopen:
-            self._schedule_reopen(reason)
+
+    def _handshake_request(self) -> PendingCommand:
+        seq = self._new_seq()
+        return self._send(PendingCommand(seq, "STATUS"), gp.QueryStatus(seq), handshake=True)
+
+    def _poll_request(self) -> PendingCommand:
+        return self.query_status()
+
+    def _send_stop(self) -> PendingCommand:
+        return self.stop_fingers()
+
+    def _where(self) -> str:
+        return str(self._name)
+
+    def _retry_words(self) -> str:
+        return "re-opening"
+
+    def _retry_max_s(self) -> float:
+        return self.reopen_max_s
+
+    def _no_handshake_reason(self) -> str:
+        return (f"port {self._name} is open, but no gripper answered the handshake's STATUS "
+                f"within {self.settings.command_timeout_s:g} s (is it powered and connected?)")
+
+    def _silence_reason(self) -> str:
+        return (f"{LINK_LOST} (no reply from the gripper for "
+                f"{self.settings.command_timeout_s:g} s; the port is open but silent)")
+
+    def _motion_timeout_reason(self, cmd: PendingCommand) -> str:
+        return (f"{cmd.kind} #{cmd.id}: fingers not done within "
+                f"{self.settings.motion_timeout_s:g} s")
 
     # --- commands -----------------------------------------------------------------------
     def open_fingers(self) -> PendingCommand:
@@ -319,103 +273,18 @@ class GripperLink(QtCore.QObject):
                 return seq
         raise RuntimeError("all 65535 gripper sequence numbers are pending")
 
-    def _send(self, cmd: PendingCommand, msg, *, handshake: bool = False) -> PendingCommand:
-        if self._state != "connected" and not (handshake and self._port.isOpen()):
-            cmd.fail_soon(NOT_CONNECTED)
-            return cmd
-        try:
-            data = gp.encode(msg)
-        except gp.GripperProtocolError as exc:
-            cmd.fail_soon(f"cannot encode {cmd.kind}: {exc}")
-            return cmd
-        self._pending.add(cmd)
-        # a weak reference: the timer belongs to the command, a strong one would be a
-        # cycle through C++ that Python's collector cannot see
-        ref = weakref.ref(cmd)
-        cmd.timer.timeout.connect(lambda: self._timed_out(ref()))
-        cmd.timer.start(round(self.settings.command_timeout_s * 1000))
-        self.sent_sentences = (self.sent_sentences + [data])[-50:]
-        self._port.write(data)
-        self._port.flush()
-        return cmd
-
-    def _release(self, cmd: PendingCommand) -> None:
-        self._pending.release(cmd)
-
-    def _finish(self, cmd: PendingCommand, result: object) -> None:
-        self._release(cmd)
-        cmd.mark_done(result)
-
-    def _fail(self, cmd: PendingCommand, reason: str) -> None:
-        self._release(cmd)
-        cmd.mark_failed(reason)
-
-    def _timed_out(self, cmd: PendingCommand | None) -> None:
-        if cmd is None or self._pending.get(cmd.id) is not cmd:
-            return
-        s = self.settings
-        if cmd is self._hello:
-            self._drop(f"port {self._name} is open, but no gripper answered the handshake's "
-                       f"STATUS within {s.command_timeout_s:g} s (is it powered and "
-                       "connected?)", reopen=True)
-            return
-        if cmd.state == ACCEPTED and cmd.kind in ("OPEN", "CLOSE"):
-            reason = f"{cmd.kind} #{cmd.id}: fingers not done within {s.motion_timeout_s:g} s"
-        elif self._pending.unheard_since_sent(cmd):
-            # not a byte since this command went out: the port is open but the gripper
-            # is silent (no power, cable off the gripper): a lost link
-            if cmd.kind in ("OPEN", "CLOSE"):
-                self.log.emit("warning", f"gripper: sending STOP (best effort) after "
-                                         f"{cmd.kind} #{cmd.id} got no reply")
-                self.stop_fingers()
-            self._drop(f"{LINK_LOST} (no reply from the gripper for "
-                       f"{s.command_timeout_s:g} s; the port is open but silent)",
-                       reopen=True)
-            return
-        else:
-            reason = f"no reply to {cmd.kind} #{cmd.id} within {s.command_timeout_s:g} s"
-        self.log.emit("error", f"gripper: {reason}")
-        self._fail(cmd, reason)
-        if cmd.kind in ("OPEN", "CLOSE") and cmd.state != PENDING:
-            self.log.emit("warning", f"gripper: sending STOP after {cmd.kind} #{cmd.id} "
-                          "timed out")
-            self.stop_fingers()
-
-    @QtCore.Slot()
-    def _poll(self) -> None:
-        if self._state == "connected" and (self._poll_cmd is None or self._poll_cmd.finished):
-            self._poll_cmd = self.query_status()
-
     # --- replies ------------------------------------------------------------------------
-    def _problem(self, message: str) -> None:
-        self.protocol_error.emit(message)
-        self.log.emit("warning", f"gripper: {message}")
-
-    @QtCore.Slot()
-    def _on_ready_read(self) -> None:
-        data = bytes(self._port.readAll().data())
-        if data:
-            self._pending.heard()
-        for item in self._framer.feed(data):
-            if isinstance(item, gp.GripperProtocolError):
-                self._problem(f"bytes from the gripper skipped: {item}")
-            else:
-                self._handle(item)
-
-    def _handle(self, sentence: bytes) -> None:
+    def _handle_item(self, sentence: bytes) -> None:
         try:
             rep = gp.decode_reply(sentence)
         except gp.GripperProtocolError as exc:
             self._problem(f"bad sentence from the gripper: {exc}")
             return
         shown = sentence.decode("ascii", "backslashreplace")
-        cmd = self._pending.get(rep.seq)
+        cmd = self._command_for(
+            rep.seq, shown,
+            unknown=lambda: f"reply for unknown sequence number {rep.seq}: {shown!r}")
         if cmd is None:
-            if (late := self._pending.retired_kind(rep.seq)) is not None:
-                self.log.emit("info", f"gripper: late reply for {late} "
-                              f"#{rep.seq}, which had already ended, ignored: {shown!r}")
-            else:
-                self._problem(f"reply for unknown sequence number {rep.seq}: {shown!r}")
             return
         if isinstance(rep, gp.Nak):
             reason = f"gripper refused {cmd.kind} #{cmd.id}: {_describe_nak(rep)}"
@@ -449,7 +318,7 @@ class GripperLink(QtCore.QObject):
             self._finish(cmd, None)
         elif cmd.kind == "CLOSE":
             cmd.mark_accepted()
-            self._release(cmd)
+            self._pending.release(cmd)
             self._finish_close_with_status(cmd)
         else:
             self._problem(f"DONE for {cmd.kind} #{cmd.id}, which is not a motion: {shown!r}")

@@ -300,7 +300,7 @@ def test_a_controller_that_refuses_the_handshake_still_answers(qtbot, make_link,
     logs = []
     link.log.connect(lambda lvl, msg: logs.append((lvl, msg)))
     _connect(qtbot, link, peer.address)
-    assert any(lvl == "warning" and "answered the handshake's POSE with an error" in m
+    assert any(lvl == "warning" and "handshake's POSE was answered with an error" in m
                and "500 (INTERNAL) booting" in m for lvl, m in logs), logs
 
 
