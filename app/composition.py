@@ -196,6 +196,9 @@ class Console(QtCore.QObject):
         shown = state if state in ("connected", "connecting", "disconnected") else "error"
         detail = (f"{self.endpoints.robot[0]}:{self.endpoints.robot[1]}"
                   if name == "robot" and self.endpoints.robot else (self.endpoints.gripper or ""))
+        link = self.robot if name == "robot" else self.gripper
+        if state != "connected" and link.retry_reason:
+            detail += f"\nlast attempt: {link.retry_reason}"
         self.window.indicators[name].set_state(shown, detail)
         on = state == "connected"
         if name == "robot":

@@ -78,6 +78,7 @@ class DeviceLink(QtCore.QObject):
         self._poll_cmd: PendingCommand | None = None
         self._hello: PendingCommand | None = None  # the handshake request, while it runs
         self._sent: list[bytes] = []  # last writes, newest last (diagnostics)
+        self._retry_reason = ""
 
         self._retry_timer = QtCore.QTimer(self)
         self._retry_timer.setSingleShot(True)
@@ -143,6 +144,12 @@ class DeviceLink(QtCore.QObject):
     def pending_count(self) -> int:
         return len(self._pending)
 
+    @property
+    def retry_reason(self) -> str:
+        """Why the last attempt did not end connected ("" once the device has answered):
+        what the console shows beside a link that is not connected."""
+        return self._retry_reason
+
     def _set_state(self, state: str) -> None:
         if state != self._state:
             self._state = state
@@ -165,6 +172,7 @@ class DeviceLink(QtCore.QObject):
         if not self._want:
             return
         delay = self._backoff
+        self._retry_reason = why
         self._backoff = min(self._backoff * 2.0, self._retry_max_s())
         self.log.emit("warning", f"{self.DEVICE}: {why}; {self._retry_words()} in {delay:g} s")
         self._retry_timer.start(round(delay * 1000))
@@ -186,6 +194,7 @@ class DeviceLink(QtCore.QObject):
         if self._state != "connecting" or not self._transport_open():
             return  # ended by a loss or a close, which reported it
         self._backoff = FIRST_BACKOFF_S
+        self._retry_reason = ""
         self._set_state("connected")
         if refusal is None:
             self.log.emit("info", f"{self.DEVICE}: connected to {self._where()} "

@@ -151,3 +151,32 @@ def test_unreachable_robot_and_missing_gripper_are_reported_and_console_stays_up
         assert c.window.isVisible()
     finally:
         c.shutdown()
+
+
+def test_a_device_that_never_answers_is_not_shown_connected_and_says_why(qtbot, start_console,
+                                                                         sim_cell):
+    # the simulated controller and gripper keep their connections open and say nothing
+    # (a controller still booting, a gripper without power behind its serial adapter)
+    sim_cell.control("robot_mute", mute=True)
+    sim_cell.control("gripper_mute", mute=True)
+    s = with_value(with_value(Settings(), "robot.command_timeout_s", 0.5),
+                   "gripper.command_timeout_s", 0.5)
+    c = start_console(s)
+    ind = c.window.indicators
+    seen = {"robot": set(), "gripper": set()}
+
+    def _watch():
+        for name in seen:
+            seen[name].add(ind[name].state)
+        return ("no controller answered" in ind["robot"].detail
+                and "no gripper answered" in ind["gripper"].detail)
+
+    qtbot.waitUntil(_watch, timeout=8000)
+    assert "connected" not in seen["robot"] | seen["gripper"], seen
+    assert "is it powered and connected?" in ind["gripper"].detail
+    assert ind["robot"].detail.startswith(f"{c.endpoints.robot[0]}:{c.endpoints.robot[1]}")
+    sim_cell.control("robot_mute", mute=False)
+    sim_cell.control("gripper_mute", mute=False)
+    qtbot.waitUntil(lambda: ind["robot"].state == "connected"
+                    and ind["gripper"].state == "connected", timeout=10000)
+    assert "last attempt" not in ind["robot"].detail + ind["gripper"].detail
