@@ -293,6 +293,8 @@ class CycleReport:
                 "place_error_mm": None if self.place_error_mm is None
                 else round(self.place_error_mm, 3),
                 "grip_force_n": r.grip_force_n, "held_force_n": r.held_force_n,
+                "held_opening_mm": r.held_opening_mm,
+                "true_width_mm": self.extra.get("true_width_mm"),
                 "steps": [s.to_dict() for s in r.steps]}
 
 
@@ -330,7 +332,8 @@ def run_cycles(cell: HeadlessCell, model, *, cycles: int, seed: int, place_mm=No
         if res.measurement is not None and true_top is not None:
             pos_err = tuple(float(a - b) for a, b in zip(res.measurement.triangulation.base_mm,
                                                           true_top, strict=True))
-        rep = CycleReport(i, scene_seed, res, true_top, final, err, pos_err)
+        rep = CycleReport(i, scene_seed, res, true_top, final, err, pos_err,
+                          {"true_width_mm": None if before is None else before["width_mm"]})
         reports.append(rep)
         if on_cycle is not None:
             on_cycle(rep)
@@ -343,6 +346,11 @@ def summarise(reports: list[CycleReport]) -> dict:
     times = [r.result.cycle_time_s for r in reports if r.result.success]
     errs = [r.place_error_mm for r in reports if r.place_error_mm is not None]
     pos = [np.linalg.norm(r.position_error_mm) for r in reports if r.position_error_mm]
+    # how far the fingers stayed open on the held object beyond its true width: 0 when
+    # they closed across its short side, more the further the grasp turned from it
+    wide = [r.result.held_opening_mm - r.extra["true_width_mm"] for r in reports
+            if r.result.held and r.result.held_opening_mm is not None
+            and r.extra.get("true_width_mm") is not None]
     failures: dict[str, int] = {}
     for r in reports:
         if not r.placed:
@@ -355,6 +363,8 @@ def summarise(reports: list[CycleReport]) -> dict:
             "median_place_error_mm": round(statistics.median(errs), 3) if errs else None,
             "median_position_error_mm": round(float(np.median(pos)), 3) if pos else None,
             "worst_position_error_mm": round(float(np.max(pos)), 3) if pos else None,
+            "median_opening_over_width_mm": round(statistics.median(wide), 2) if wide else None,
+            "worst_opening_over_width_mm": round(max(wide), 2) if wide else None,
             "failures_by_step": failures}
 
 
@@ -412,8 +422,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def pick_on_sim(settings, model_name: str, *, place=None, seed=None, cycles: int = 1,
-                as_json: bool = False, out=None) -> int:
-    """Start a simulated cell and run ``cycles`` pick-and-place cycles; print the result."""
+                as_json: bool = False, out=None, teach_turn_deg: float = 0.0,
+                teach_margin: float | None = None) -> int:
+    """Start a simulated cell and run ``cycles`` pick-and-place cycles; print the result.
+
+    A model not in the library is taught first (:func:`teach_from_sim`, with
+    ``teach_turn_deg`` and ``teach_margin``: a loose box around a turned object)."""
     from PySide6 import QtCore
 
     from app.pick_calibration import ensure_calibration
@@ -455,7 +469,8 @@ def pick_on_sim(settings, model_name: str, *, place=None, seed=None, cycles: int
         cell.wait_ready()
         if model is None:
             try:
-                model, msg = teach_from_sim(cell, calibration, model_name)
+                model, msg = teach_from_sim(cell, calibration, model_name,
+                                            turn_deg=teach_turn_deg, margin=teach_margin)
             except (LookupError, VisionInputError) as exc:
                 print(f"gripsight pick: {exc}", file=sys.stderr)
                 return 1

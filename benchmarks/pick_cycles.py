@@ -3,10 +3,13 @@
 Each cycle is a new seeded scene (the yellow clip placed at random among the white clip
 and the distractors); the sequence identifies, measures, picks and places it exactly
 as the console would. Prints the success count (object left within 5 mm of the place
-position), the median cycle time and the worst place error, measured here; nothing is
-asserted.
+position), the median cycle time, the worst place error, and how far beyond the object's
+true width the fingers stayed open on it (0 when the grasp closed across its short side),
+measured here; nothing is asserted. ``--teach-turn`` and ``--teach-margin`` teach the
+model from a loose box around a turned object, as an operator may draw it.
 
     .venv/bin/python benchmarks/pick_cycles.py --cycles 100 --seed 1000
+    .venv/bin/python benchmarks/pick_cycles.py --cycles 20 --teach-turn 35 --teach-margin 0.25
 
 By default it works in a fresh temporary data directory (so it calibrates the
 simulated camera and teaches the model itself, as a first run would); pass
@@ -31,6 +34,11 @@ def main(argv=None) -> int:
     ap.add_argument("--model", default="yellow_clip")
     ap.add_argument("--data-dir", type=Path, default=None)
     ap.add_argument("--json", type=Path, default=None, help="also write every cycle here")
+    ap.add_argument("--teach-turn", type=float, default=0.0, metavar="DEG",
+                    help="teach with the object turned this far from the image axes")
+    ap.add_argument("--teach-margin", type=float, default=None, metavar="FRACTION",
+                    help="teach with a loose box: the object's bounding box grown by this "
+                         "fraction (default: a tight box inside the object's top face)")
     args = ap.parse_args(argv)
 
     tmp = None
@@ -51,7 +59,7 @@ def main(argv=None) -> int:
     buf = io.StringIO()
     t0 = time.monotonic()
     code = pick_on_sim(settings, args.model, seed=args.seed, cycles=args.cycles, as_json=True,
-                       out=buf)
+                       out=buf, teach_turn_deg=args.teach_turn, teach_margin=args.teach_margin)
     wall = time.monotonic() - t0
     doc = json.loads(buf.getvalue()) if buf.getvalue().strip() else None
     if doc is None:
@@ -75,6 +83,8 @@ def main(argv=None) -> int:
           f"{s['median_place_error_mm']} mm)")
     print(f"3-D position error vs truth: median {s['median_position_error_mm']} mm, worst "
           f"{s['worst_position_error_mm']} mm")
+    print(f"fingers' opening on the held object beyond its true width: median "
+          f"{s['median_opening_over_width_mm']} mm, worst {s['worst_opening_over_width_mm']} mm")
     if s["failures_by_step"]:
         print(f"failures by step: {s['failures_by_step']}")
     if tmp is not None:

@@ -170,6 +170,9 @@ class PickResult:
         Force commanded for the grip.
     held_force_n : float or None
         Force the gripper reported when the grip was checked.
+    held_opening_mm : float or None
+        Finger opening the gripper reported then: the object's width across the fingers
+        when it is held (the grasp closed across its short side if this is its width).
     held : bool or None
     force_samples : tuple of (float, float)
         (seconds since the grip started, force N) during the grip.
@@ -192,6 +195,7 @@ class PickResult:
     force_samples: tuple[tuple[float, float], ...] = field(default=(), repr=False)
     place_mm: tuple[float, float, float] | None = None
     steps: tuple[StepRecord, ...] = field(default=(), repr=False)
+    held_opening_mm: float | None = None
 
     @property
     def success(self) -> bool:
@@ -206,6 +210,7 @@ class PickResult:
                 "plan": None if self.plan is None else self.plan.to_dict(),
                 "grip_force_n": _r(self.grip_force_n, 2), "held_force_n":
                 _r(self.held_force_n, 2), "held": self.held,
+                "held_opening_mm": _r(self.held_opening_mm, 2),
                 "force_samples": [[_r(t), _r(f, 2)] for t, f in self.force_samples],
                 "place_mm": None if self.place_mm is None else list(self.place_mm),
                 "steps": [s.to_dict() for s in self.steps]}

@@ -244,6 +244,7 @@ class PickSequence(QtCore.QObject):
         self._plan = None
         self._grip_force = None
         self._held_force = None
+        self._held_opening = None
         self._held = None
         self._forces: list[tuple[float, float]] = []
         self._started_at = ""
@@ -336,7 +337,7 @@ class PickSequence(QtCore.QObject):
                          failed_step, error, self._measurement, self._plan, self._grip_force
                          if self._kind == "pick" else None, self._held_force, self._held,
                          tuple(self._forces), self._place if self._kind == "pick" else None,
-                         tuple(self._records))
+                         tuple(self._records), held_opening_mm=self._held_opening)
         if result == SUCCESS:
             self.log.emit("info", f"pick: {self._kind} of {self._model_name!r} done in "
                           f"{res.cycle_time_s:.2f} s")
@@ -634,6 +635,7 @@ class PickSequence(QtCore.QObject):
             return
         need = self.settings.gripper.min_held_force_n
         self._held, self._held_force = bool(status.held), float(status.force_n)
+        self._held_opening = float(status.opening_mm)
         if status.held and status.force_n >= need:
             self._advance(f"holding at {status.force_n:.1f} N, opening {status.opening_mm:.1f} mm")
             return

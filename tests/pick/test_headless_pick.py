@@ -27,6 +27,11 @@ def test_pick_sim_json_teaches_a_new_model_and_places_it(qapp, pick_data, tmp_pa
     assert doc["place_error_mm"] < 5.0
     assert len(doc["computed_position_mm"]) == 3 and len(doc["true_position_mm"]) == 3
     assert doc["summary"]["succeeded"] == 1 and doc["summary"]["cycles"] == 1
+    # the fingers closed across the clip's short side: open at its width on the clip
+    assert doc["true_width_mm"] == 32.0
+    assert abs(doc["held_opening_mm"] - doc["true_width_mm"]) < 2.0
+    assert doc["summary"]["worst_opening_over_width_mm"] == round(
+        doc["held_opening_mm"] - doc["true_width_mm"], 2)
     assert (pick_data / "models").is_dir()        # the taught model was saved
     assert RunLog().count() == 1
 

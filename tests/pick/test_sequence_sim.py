@@ -40,6 +40,8 @@ def test_pick_puts_the_clip_down_at_the_place_position(cell, sim_cell, model):
     grip = next(s for s in res.steps if s.name == "grip")
     opening = float(re.search(r"opening ([\d.]+) mm", grip.detail).group(1))
     assert opening == pytest.approx(before["width_mm"], abs=2.0)  # 64 mm across the long side
+    assert res.held_opening_mm == pytest.approx(opening, abs=0.05)
+    assert res.to_dict()["held_opening_mm"] == pytest.approx(opening, abs=0.05)
     assert res.held and res.held_force_n >= Settings().gripper.min_held_force_n
     assert res.force_samples and max(f for _t, f in res.force_samples) == pytest.approx(
         model.grip_force_n, abs=0.01)
