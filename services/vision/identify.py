@@ -182,7 +182,10 @@ class _ModelEntry:
         h, w = model.crop.shape[:2]
         self.size = (w, h)
         self.corners = _crop_corners(w, h)
-        self.centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+        # the object's centre in the crop: from its edges at teaching, else the crop's
+        self.centre = (np.array(model.centre_px, dtype=np.float64)
+                       if model.centre_px is not None
+                       else np.array([(w - 1) / 2.0, (h - 1) / 2.0]))
 
 
 def _norm_of(f: Features) -> int:

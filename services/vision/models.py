@@ -262,6 +262,11 @@ class Model:
         (:func:`services.vision.shape.object_axis`); the grasp closes across it. None
         when the silhouette did not give one (a model taught before it was measured,
         a square-ish object, no ring around the box): the box's short side is used.
+    centre_px : (float, float) or None
+        The object's centre in crop coordinates, from its edges in the teaching frame
+        (:attr:`services.vision.shape.ObjectAxis.centre_px`): the point identification
+        reports as the object's centre, so a box drawn off-centre around the object does
+        not move it. None (the crop's centre is used) when the silhouette gave no axis.
     colour_self_score : float
         Derived, not passed: the mean back projection of ``histogram`` over the crop,
         0–255; a region's colour score is ``TAUGHT_SCORE`` (200) x its mean back
@@ -279,6 +284,7 @@ class Model:
     grip_force_n: float = 8.0
     background_share: float | None = None
     short_axis_deg: float | None = None
+    centre_px: tuple[float, float] | None = None
     colour_self_score: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -308,6 +314,18 @@ class Model:
                                or not math.isfinite(ax) or not 0 <= ax < 180):
             raise VisionInputError(f"short_axis_deg must be in [0, 180) or None, got {ax!r}")
         object.__setattr__(self, "short_axis_deg", None if ax is None else float(ax))
+        cp = self.centre_px
+        if cp is not None:
+            try:
+                cx, cy = (float(v) for v in cp)
+            except (TypeError, ValueError):
+                raise VisionInputError(f"centre_px must be two numbers (x, y) or None, "
+                                       f"got {cp!r}") from None
+            ch, cw = c.shape[:2]
+            if not (math.isfinite(cx) and math.isfinite(cy) and 0 <= cx <= cw - 1
+                    and 0 <= cy <= ch - 1):
+                raise VisionInputError(f"centre_px must lie in the {cw}x{ch} crop, got {cp!r}")
+            object.__setattr__(self, "centre_px", (cx, cy))
         # Derived from the crop, so a first-version model (no stored self-score) gets
         # the same as one taught now from the same crop and histogram.
         self_score = mean_back_projection(hs_bin_index(self.crop),
@@ -348,6 +366,8 @@ class Model:
             "shape": {
                 "short_axis_deg": None if self.short_axis_deg is None
                 else round(self.short_axis_deg, 3),
+                "centre_px": None if self.centre_px is None
+                else [round(v, 3) for v in self.centre_px],
                 "source": "silhouette" if self.short_axis_deg is not None
                 else "teaching box",
                 "frame": "crop pixels, x right, y down, degrees in [0, 180)",
@@ -520,7 +540,8 @@ def teach(image: np.ndarray, roi, *, name: str, detector: DetectorSettings,
                  len(p.keypoints), thr, grip_force_n,
                  background_share=None if p.colour.background_like
                  else p.colour.background_share,
-                 short_axis_deg=None if axis is None else axis.short_axis_deg)
+                 short_axis_deg=None if axis is None else axis.short_axis_deg,
+                 centre_px=None if axis is None else axis.centre_px)
 
 
 def _folder_slug(name: str) -> str:
@@ -562,7 +583,8 @@ def _model_from_folder(folder: Path) -> Model:
             grip_force_n=float(meta["grip_force_n"]),
             background_share=None if share is None else float(share),
             # absent from models saved before the silhouette was measured
-            short_axis_deg=(meta.get("shape") or {}).get("short_axis_deg"))
+            short_axis_deg=(meta.get("shape") or {}).get("short_axis_deg"),
+            centre_px=(meta.get("shape") or {}).get("centre_px"))
     except ModelFileError:
         raise
     except (KeyError, TypeError, ValueError, AttributeError) as exc:

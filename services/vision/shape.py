@@ -74,7 +74,8 @@ class ObjectAxis:
     fill : float
         Silhouette area / crop area.
     centre_px : (float, float)
-        The rectangle's centre.
+        The object's centre: midway between its edges in the image when they are clear
+        (:func:`_edge_centre`), else the silhouette rectangle's centre.
     """
 
     short_axis_deg: float
@@ -88,21 +89,27 @@ class ObjectAxis:
         return self.long_px / max(self.short_px, 1e-9)
 
 
-def _edge_direction(crop: np.ndarray, silhouette: np.ndarray) -> float | None:
-    """Normal direction (degrees, modulo 90) of the image's edges along the silhouette.
-
-    The gradients of the crop's three colour channels (Sobel, after a 1.5 px Gaussian)
-    in a 7 px band on the silhouette's outline vote with their squared magnitude for
-    ``exp(4i theta)``: a rectangle's four sides all point the same way modulo 90 deg, and
-    what else lies in the band (print, the fringe JPEG leaves) points every way and
-    cancels. None if the votes do not agree (:data:`MIN_EDGE_COHERENCE`).
-    """
+def _band_gradients(crop: np.ndarray, silhouette: np.ndarray):
+    """Pixels of a 7 px band on the silhouette's outline, and the crop's colour gradients
+    there: ``(points (N, 2) float x, y; gx, gy (N, 3))`` (Sobel, after a 1.5 px Gaussian)."""
     band = cv2.dilate(silhouette, _BAND_KERNEL) - cv2.erode(silhouette, _BAND_KERNEL)
     img = cv2.GaussianBlur(crop, (0, 0), 1.5).astype(np.float32)
     gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3)
-    sel = band.astype(bool)
-    gx, gy = gx[sel].astype(np.float64), gy[sel].astype(np.float64)
+    ys, xs = np.nonzero(band)
+    return (np.stack([xs, ys], 1).astype(np.float64), gx[ys, xs].astype(np.float64),
+            gy[ys, xs].astype(np.float64))
+
+
+def _edge_direction(gx: np.ndarray, gy: np.ndarray) -> float | None:
+    """Normal direction (degrees, modulo 90) of the image's edges along the silhouette.
+
+    The band's gradients (:func:`_band_gradients`, all three colour channels) vote with
+    their squared magnitude for ``exp(4i theta)``: a rectangle's four sides all point the
+    same way modulo 90 deg, and what else lies in the band (print, the fringe JPEG
+    leaves) points every way and cancels. None if the votes do not agree
+    (:data:`MIN_EDGE_COHERENCE`).
+    """
     energy = gx * gx + gy * gy
     total = float(energy.sum())
     if not total > 0:
@@ -111,6 +118,40 @@ def _edge_direction(crop: np.ndarray, silhouette: np.ndarray) -> float | None:
     if abs(vote) < MIN_EDGE_COHERENCE * total:
         return None
     return math.degrees(math.atan2(vote.imag, vote.real)) / 4.0
+
+
+def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
+    order = np.argsort(x)
+    c = np.cumsum(w[order])
+    return float(x[order][min(int(np.searchsorted(c, c[-1] / 2.0)), len(x) - 1)])
+
+
+def _edge_centre(points, gx, gy, short_deg: float, start) -> tuple[float, float] | None:
+    """The rectangle's centre from its four edges in the image.
+
+    Along each of the rectangle's two directions, the band pixels whose gradient points
+    that way (an edge across it: at least 4x the energy of the other direction) are
+    split at the silhouette rectangle's centre ``start``; the gradient-energy weighted
+    median position on each side is that side's edge, and the centre lies midway. The
+    silhouette's own rectangle is off by about 2 px on the stream's JPEG frames (print
+    on an edge bites into it); this is within about 0.3 px. None if a side has no edge.
+    """
+    t = math.radians(short_deg)
+    u = np.array([math.cos(t), math.sin(t)])
+    centre = np.asarray(start, dtype=np.float64).copy()
+    rel = points - centre
+    for d in (u, np.array([-u[1], u[0]])):
+        along = (gx * d[0] + gy * d[1]) ** 2
+        across = (gx * -d[1] + gy * d[0]) ** 2
+        e = along.sum(axis=1)
+        edge = e > 4.0 * across.sum(axis=1)
+        pos = rel @ d
+        lo, hi = edge & (pos < 0), edge & (pos > 0)
+        if not (lo.any() and hi.any()) or e[lo].sum() <= 0 or e[hi].sum() <= 0:
+            return None
+        centre = centre + d * (_weighted_median(pos[lo], e[lo])
+                               + _weighted_median(pos[hi], e[hi])) / 2.0
+    return float(centre[0]), float(centre[1])
 
 
 def object_axis(crop_bgr: np.ndarray, ring_histogram: np.ndarray | None) -> ObjectAxis | None:
@@ -182,12 +223,14 @@ def object_axis(crop_bgr: np.ndarray, ring_histogram: np.ndarray | None) -> Obje
     # the rectangle turns with any pixel the silhouette gains or loses at a corner (about
     # 1 deg rms on the stream's JPEG, up to 3); the object's straight edges in the image
     # itself give the direction to a tenth of that. Take it from them when they agree.
-    edge = _edge_direction(crop, filled)
+    points, gx, gy = _band_gradients(crop, filled)
+    edge = _edge_direction(gx, gy)
+    centre = (float(rect[0][0]), float(rect[0][1]))
     if edge is not None:
         refined = min((edge % 180.0, (edge + 90.0) % 180.0),
                       key=lambda q: abs((q - a + 90.0) % 180.0 - 90.0))
         if abs((refined - a + 90.0) % 180.0 - 90.0) <= MAX_EDGE_DISAGREEMENT_DEG:
             a = refined
+            centre = _edge_centre(points, gx, gy, a, centre) or centre
     return ObjectAxis(short_axis_deg=a if a < 180.0 else 0.0, long_px=long_len,
-                      short_px=side, fill=fill,
-                      centre_px=(float(rect[0][0]), float(rect[0][1])))
+                      short_px=side, fill=fill, centre_px=centre)

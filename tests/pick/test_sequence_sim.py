@@ -103,7 +103,7 @@ def test_the_short_side_from_the_live_stream_is_within_a_degree(cell, calibratio
     from services.vision.histogram import colour_model
     from services.vision.shape import object_axis
 
-    errs = []
+    errs, centre_errs = [], []
     for i in range(12):
         turn = (20.0 + 2.5 * i) * (1 if i % 2 else -1)
         frame, px = place_for_teaching(cell, calibration, MODEL, turn_deg=turn)
@@ -114,6 +114,9 @@ def test_the_short_side_from_the_live_stream_is_within_a_degree(cell, calibratio
         side = (px[1] - px[0]) + (px[2] - px[3])
         true = math.degrees(math.atan2(side[1], side[0])) % 180.0
         errs.append(abs((ax.short_axis_deg - true + 90.0) % 180.0 - 90.0))
+        centre = px.mean(axis=0) - (x, y)  # the top face's centre in the crop
+        centre_errs.append(math.dist(ax.centre_px, centre))
     print(f"\nshort side on 12 stream frames: max error {max(errs):.2f} deg, "
-          f"mean {sum(errs) / len(errs):.2f}")
+          f"mean {sum(errs) / len(errs):.2f}; centre max error {max(centre_errs):.2f} px")
     assert max(errs) < 1.0
+    assert max(centre_errs) < 1.0  # the silhouette's rectangle was 2 px off, up to 3.8

@@ -397,3 +397,47 @@ def test_short_axis_is_taught_saved_and_loaded(tmp_path):
     assert models == [] and "short_axis_deg must be in [0, 180)" in problems[0]
     with pytest.raises(VisionInputError, match="short_axis_deg"):
         dataclasses.replace(m, short_axis_deg=float("nan"))
+
+
+def test_an_off_centre_box_still_reports_the_objects_centre(tmp_path):
+    # the operator's loose box sits 25 px right of and 15 px below the card's centre: the
+    # model keeps the card's centre (from its edges), so identification reports the
+    # card's centre, not the box's, and saving and loading keeps it
+    rng = np.random.default_rng(4)
+    img = np.clip(rng.normal((170, 190, 200), 6, (360, 480, 3)), 0, 255).astype(np.uint8)
+    card = synthetic.tint(synthetic.print_pattern(1), synthetic.YELLOW)
+    rect = ((240.0, 180.0), (70.0, 150.0), 30.0)
+    pts = cv2.boxPoints(rect).astype(np.float32)
+    h, w = card.shape[:2]
+    warp = cv2.getPerspectiveTransform(
+        np.float32([[0, h - 1], [0, 0], [w - 1, 0], [w - 1, h - 1]]), pts)
+    mask = cv2.warpPerspective(np.full((h, w), 255, np.uint8), warp, (480, 360)) > 0
+    img[mask] = cv2.warpPerspective(card, warp, (480, 360))[mask]
+    x0, y0 = pts.min(0).astype(int) - 15 + (25, 15)
+    x1, y1 = pts.max(0).astype(int) + 15 + (25, 15)
+    roi = (int(x0), int(y0), int(x1 - x0), int(y1 - y0))
+    m = teach(img, roi, name="card", detector=DetectorSettings.of("SIFT"))
+    true = np.array(rect[0]) - roi[:2]
+    assert m.centre_px is not None
+    assert np.hypot(*(np.array(m.centre_px) - true)) < 1.0, (m.centre_px, true)
+    box_centre = np.array([(roi[2] - 1) / 2, (roi[3] - 1) / 2])
+    assert np.hypot(*(box_centre - true)) > 25  # the box's centre is far off
+    lib = ModelLibrary(tmp_path / "lib")
+    folder = lib.add(m)
+    (back,), problems = lib.load()
+    assert problems == [] and back.centre_px == pytest.approx(m.centre_px, abs=1e-3)
+    det = next(d for d in Identifier([back], detector=DetectorSettings.of("SIFT"))
+               .identify(img).detections if d.accepted)
+    assert np.hypot(*(np.array(det.centre) - rect[0])) < 1.5, det.centre
+    # bad values are refused with their value named; a model without one uses the crop's
+    meta = json.loads((folder / "model.json").read_text())
+    meta["shape"]["centre_px"] = [1e6, 3.0]
+    (folder / "model.json").write_text(json.dumps(meta))
+    models, problems = lib.load()
+    assert models == [] and "centre_px must lie in the" in problems[0]
+    with pytest.raises(VisionInputError, match="centre_px must be two numbers"):
+        dataclasses.replace(m, centre_px=("a", None))
+    del meta["shape"]["centre_px"]
+    (folder / "model.json").write_text(json.dumps(meta))
+    (old,), problems = lib.load()
+    assert problems == [] and old.centre_px is None
