@@ -180,7 +180,8 @@ class _Centres:
                 if self.refine:
                     from services.vision.refine import refine_detection
 
-                    res = refine_detection(frame, self.model.crop, best)
+                    res = refine_detection(frame, self.model.crop, best,
+                                           centre_px=self.model.centre_px)
                     self.refined += res.refined
                     self.unrefined += not res.refined
                     best = res.detection

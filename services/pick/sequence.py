@@ -239,6 +239,7 @@ class PickSequence(QtCore.QObject):
         self._view1 = self._view2 = None
         self._det1 = None
         self._crop_shape = None
+        self._centre_px = None
         self._short_axis_deg = None
         self._measurement = None
         self._plan = None
@@ -417,6 +418,7 @@ class PickSequence(QtCore.QObject):
             self._crop_shape = model.crop.shape
             self._short_axis_deg = model.short_axis_deg
             self._crop = model.crop
+            self._centre_px = model.centre_px
             then(result, result.identification.for_model(name))
         self._vision_wait = on_result
 
@@ -431,7 +433,7 @@ class PickSequence(QtCore.QObject):
         About 2 ms for one object, twice a cycle, so it runs here rather than being
         sent back to the vision worker. A refinement that fails keeps SURF's centre.
         """
-        res = refine_detection(result.frame.image, self._crop, det)
+        res = refine_detection(result.frame.image, self._crop, det, centre_px=self._centre_px)
         if not res.refined:
             self.log.emit("warning", f"pick: ECC refinement of {det.model_name!r} did not "
                           f"converge; SURF's centre kept")

@@ -56,7 +56,8 @@ def _grey_f32(image: np.ndarray) -> np.ndarray:
 
 def refine_detection(frame: np.ndarray, crop: np.ndarray, detection: Detection, *,
                      iterations: int = 60, eps: float = 1e-5, max_shift_px: float = 3.0,
-                     smoothing: int = 3, inset: float = 0.15) -> RefineResult:
+                     smoothing: int = 3, inset: float = 0.15,
+                     centre_px=None) -> RefineResult:
     """Refine ``detection``'s homography by ECC alignment of the model crop to the frame.
 
     Parameters
@@ -78,6 +79,9 @@ def refine_detection(frame: np.ndarray, crop: np.ndarray, detection: Detection, 
         Fraction of the crop's width and height left out on each side. The border of
         an operator's box holds table and the object's sides, which shift against its
         top by parallax between views and would bias the alignment.
+    centre_px : (x, y), optional, keyword-only
+        The object's centre in crop pixels (``Model.centre_px``), the point the refined
+        centre is taken at, as the identifier does; the crop's centre when omitted.
 
     Returns
     -------
@@ -114,7 +118,8 @@ def refine_detection(frame: np.ndarray, crop: np.ndarray, detection: Detection, 
     hom = warp.astype(np.float64) @ np.linalg.inv(shift_in)
     if not np.all(np.isfinite(hom)):
         return RefineResult(detection, False, float("nan"), 0.0)
-    model_centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+    model_centre = (np.array([(w - 1) / 2.0, (h - 1) / 2.0]) if centre_px is None
+                    else np.asarray(centre_px, dtype=np.float64).reshape(2))
     centre = cv2.perspectiveTransform(model_centre.reshape(1, 1, 2), hom).reshape(2)
     shift = float(np.linalg.norm(centre - detection.centre))
     if shift > max_shift_px:

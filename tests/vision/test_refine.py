@@ -1,3 +1,5 @@
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -57,6 +59,24 @@ def test_refinement_recovers_a_half_pixel_offset(seed):
     assert before > 0.7 and after < 0.1, (before, after)
     assert abs(res.detection.angle_deg - det.angle_deg) < 1.0
     assert "ECC-refined" in res.detection.detail
+
+
+def test_the_centre_is_taken_at_the_objects_centre_when_the_model_has_one():
+    # a model taught from an off-centre box knows where the object's centre is in its
+    # crop; the refined centre must be that point, not the crop's centre (which would be
+    # 25 px off and be thrown out as a wild jump)
+    crop, frame, true_h = _scene(5)
+    h, w = crop.shape[:2]
+    obj = np.array([(w - 1) / 2 - 20.0, (h - 1) / 2 + 15.0])
+    truth = cv2.perspectiveTransform(obj.reshape(1, 1, 2), true_h).reshape(2)
+    off = np.array([[1, 0, 0.6], [0, 1, -0.5], [0, 0, 1.0]])
+    det = _detection(off @ true_h, w, h)
+    det = dataclasses.replace(det, centre=cv2.perspectiveTransform(
+        obj.reshape(1, 1, 2), off @ true_h).reshape(2))
+    res = refine_detection(frame, crop, det, centre_px=obj)
+    assert res.refined, res
+    assert np.linalg.norm(res.detection.centre - truth) < 0.1
+    assert not refine_detection(frame, crop, det).refined  # the crop's centre: a jump
 
 
 def test_a_wild_jump_is_not_trusted():
