@@ -361,10 +361,10 @@ def test_preview_colour_self_check_warns_about_background(teach_image):
 
 # -- the object's short side (services.vision.shape) ---------------------------------------
 
-def test_short_axis_is_taught_saved_and_loaded(tmp_path):
-    # a yellow card turned 30 deg on a noisy table, boxed loosely: the model keeps the
-    # card's short side (from its silhouette), not the box's
-    rng = np.random.default_rng(2)
+def _turned_card(seed: int):
+    """A printed yellow card 70 x 150 px turned 30 deg, centred at (240, 180) on a noisy
+    table; returns the image, the card's corners and its cv2 rotated rectangle."""
+    rng = np.random.default_rng(seed)
     img = np.clip(rng.normal((170, 190, 200), 6, (360, 480, 3)), 0, 255).astype(np.uint8)
     card = synthetic.tint(synthetic.print_pattern(1), synthetic.YELLOW)
     rect = ((240.0, 180.0), (70.0, 150.0), 30.0)
@@ -374,6 +374,13 @@ def test_short_axis_is_taught_saved_and_loaded(tmp_path):
         np.float32([[0, h - 1], [0, 0], [w - 1, 0], [w - 1, h - 1]]), pts)
     mask = cv2.warpPerspective(np.full((h, w), 255, np.uint8), warp, (480, 360)) > 0
     img[mask] = cv2.warpPerspective(card, warp, (480, 360))[mask]
+    return img, pts, rect
+
+
+def test_short_axis_is_taught_saved_and_loaded(tmp_path):
+    # a yellow card turned 30 deg on a noisy table, boxed loosely: the model keeps the
+    # card's short side (from its silhouette), not the box's
+    img, pts, _rect = _turned_card(2)
     x0, y0 = pts.min(0).astype(int) - 15
     x1, y1 = pts.max(0).astype(int) + 15
     m = teach(img, (int(x0), int(y0), int(x1 - x0), int(y1 - y0)), name="card",
@@ -403,16 +410,7 @@ def test_an_off_centre_box_still_reports_the_objects_centre(tmp_path):
     # the operator's loose box sits 25 px right of and 15 px below the card's centre: the
     # model keeps the card's centre (from its edges), so identification reports the
     # card's centre, not the box's, and saving and loading keeps it
-    rng = np.random.default_rng(4)
-    img = np.clip(rng.normal((170, 190, 200), 6, (360, 480, 3)), 0, 255).astype(np.uint8)
-    card = synthetic.tint(synthetic.print_pattern(1), synthetic.YELLOW)
-    rect = ((240.0, 180.0), (70.0, 150.0), 30.0)
-    pts = cv2.boxPoints(rect).astype(np.float32)
-    h, w = card.shape[:2]
-    warp = cv2.getPerspectiveTransform(
-        np.float32([[0, h - 1], [0, 0], [w - 1, 0], [w - 1, h - 1]]), pts)
-    mask = cv2.warpPerspective(np.full((h, w), 255, np.uint8), warp, (480, 360)) > 0
-    img[mask] = cv2.warpPerspective(card, warp, (480, 360))[mask]
+    img, pts, rect = _turned_card(4)
     x0, y0 = pts.min(0).astype(int) - 15 + (25, 15)
     x1, y1 = pts.max(0).astype(int) + 15 + (25, 15)
     roi = (int(x0), int(y0), int(x1 - x0), int(y1 - y0))
