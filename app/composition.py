@@ -133,7 +133,7 @@ class Console(QtCore.QObject):
             self._capture = (thread, worker)
             worker.opened.connect(self._camera_opened)
             worker.errored.connect(self._camera_error)
-            worker.frame_ready.connect(self._on_frame_ready, QtCore.Qt.ConnectionType.QueuedConnection)
+            worker.frame_ready.connect(self._pull_frame, QtCore.Qt.ConnectionType.QueuedConnection)
         if ep.robot is not None:
             self.robot.connect_to(*ep.robot)
         else:
@@ -151,7 +151,7 @@ class Console(QtCore.QObject):
         from services.camera.worker import stop_capture
 
         if self._capture is not None:
-            self._capture[1].frame_ready.disconnect(self._on_frame_ready)
+            self._capture[1].frame_ready.disconnect(self._pull_frame)
         self.calibration.shutdown()
         self.pick.shutdown()
         self.vision.shutdown()
@@ -173,10 +173,9 @@ class Console(QtCore.QObject):
         self.log_pane.append("error", f"camera: {message}")
 
     @QtCore.Slot(int)
-    def _on_frame_ready(self, _seq: int) -> None:
-        self._pull_frame()
-
-    def _pull_frame(self) -> None:
+    def _pull_frame(self, _seq: int = -1) -> None:
+        """Show the newest frame (on each ``frame_ready``; the seq it carries may already
+        be superseded, so the worker's latest frame is taken)."""
         if self._capture is None:
             return
         frame = self._capture[1].latest()

@@ -55,10 +55,12 @@ class DeviceLink(QtCore.QObject):
     log = QtCore.Signal(str, str)
     protocol_error = QtCore.Signal(str)
 
-    #: Log prefix and the words for the far end, set by each subclass.
+    #: Log prefix, failure reasons and the words for the far end, set by each subclass.
     DEVICE = "device"
     LINK_LOST = "device link lost"
     NOT_CONNECTED = "device link not connected"
+    PEER = "the device"        # "the controller", "the gripper"
+    TRANSPORT = "connection"   # what stays open when the device falls silent
     #: Command kinds that move something: a timeout on them sends a stop.
     MOTIONS: frozenset[str] = frozenset()
 
@@ -125,9 +127,6 @@ class DeviceLink(QtCore.QObject):
         raise NotImplementedError
 
     def _no_handshake_reason(self) -> str:
-        raise NotImplementedError
-
-    def _silence_reason(self) -> str:
         raise NotImplementedError
 
     def _motion_timeout_reason(self, cmd: PendingCommand) -> str:
@@ -272,7 +271,9 @@ class DeviceLink(QtCore.QObject):
                 self.log.emit("warning", f"{self.DEVICE}: sending STOP (best effort) after "
                                          f"{cmd.kind} #{cmd.id} got no reply")
                 self._send_stop()
-            self._drop(self._silence_reason(), retry=True)
+            self._drop(f"{self.LINK_LOST} (no reply from {self.PEER} for "
+                       f"{self.settings.command_timeout_s:g} s; the {self.TRANSPORT} is open "
+                       "but silent)", retry=True)
             return
         else:
             reason = (f"no reply to {cmd.kind} #{cmd.id} within "

@@ -104,6 +104,8 @@ class GripperLink(DeviceLink):
     DEVICE = "gripper"
     LINK_LOST = LINK_LOST
     NOT_CONNECTED = NOT_CONNECTED
+    PEER = "the gripper"
+    TRANSPORT = "port"
     MOTIONS = frozenset({"OPEN", "CLOSE"})
 
     def __init__(self, settings: GripperSettings, *, poll_status_hz: float | None = 10.0,
@@ -219,10 +221,6 @@ class GripperLink(DeviceLink):
     def _no_handshake_reason(self) -> str:
         return (f"port {self._name} is open, but no gripper answered the handshake's STATUS "
                 f"within {self.settings.command_timeout_s:g} s (is it powered and connected?)")
-
-    def _silence_reason(self) -> str:
-        return (f"{LINK_LOST} (no reply from the gripper for "
-                f"{self.settings.command_timeout_s:g} s; the port is open but silent)")
 
     def _motion_timeout_reason(self, cmd: PendingCommand) -> str:
         return (f"{cmd.kind} #{cmd.id}: fingers not done within "

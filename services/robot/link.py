@@ -105,6 +105,8 @@ class RobotLink(DeviceLink):
     DEVICE = "robot"
     LINK_LOST = LINK_LOST
     NOT_CONNECTED = NOT_CONNECTED
+    PEER = "the controller"
+    TRANSPORT = "connection"
     MOTIONS = frozenset({"MOVEL"})
 
     def __init__(self, settings: RobotSettings, *, poll_pose_hz: float | None = 5.0,
@@ -233,10 +235,6 @@ class RobotLink(DeviceLink):
     def _no_handshake_reason(self) -> str:
         return (f"{self._where()} accepted the connection, but no controller answered the "
                 f"handshake's POSE within {self.settings.command_timeout_s:g} s")
-
-    def _silence_reason(self) -> str:
-        return (f"{LINK_LOST} (no reply from the controller for "
-                f"{self.settings.command_timeout_s:g} s; the connection is open but silent)")
 
     def _motion_timeout_reason(self, cmd: PendingCommand) -> str:
         return f"motion #{cmd.id} not done within {self.settings.motion_timeout_s:g} s"

@@ -57,6 +57,7 @@ MAX_EDGE_DISAGREEMENT_DEG = 10.0
 #: directions, about 0 = no preferred direction).
 MIN_EDGE_COHERENCE = 0.3
 
+_OPEN_KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
 _CLOSE_KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
 _BAND_KERNEL = np.ones((7, 7), np.uint8)
 
@@ -187,8 +188,7 @@ def object_axis(crop_bgr: np.ndarray, ring_histogram: np.ndarray | None) -> Obje
     h, w = mask.shape
     # speckles off: table pixels of colours the ring happens to lack, and the colour
     # fringe that JPEG's subsampled chroma leaves around the object's edges
-    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN,
-                            cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _OPEN_KERNEL)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
         return None
