@@ -1,8 +1,8 @@
 """The one place that wires: settings, the simulated cell, links, workers and widgets.
 
     [Camera source] --Frame--> [CaptureWorker (QThread)] --frame_ready, latest()--> [CameraPane]
-    [JogPanel] --jog/home--> [RobotLink (QTcpSocket)] --pose--> [JogPanel]
-    [JogPanel] --open/close--> [GripperLink (QSerialPort)] --status--> [JogPanel]
+    [JogPanel] --jog/home--> [robot link of robot.kind (TCP)] --pose--> [JogPanel]
+    [JogPanel] --open/close--> [gripper link of gripper.kind (serial)] --status--> [JogPanel]
     every link / worker --log, errored--> [LogPane]
 
 Nothing outside ``app`` constructs a device.
@@ -20,7 +20,7 @@ from services.settings import Settings
 
 log = logging.getLogger("gripsight")
 
-__all__ = ["Console", "Endpoints", "resolve_endpoints"]
+__all__ = ["Console", "Endpoints", "resolve_endpoints", "start_sim", "needs_sim"]
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,16 @@ def resolve_endpoints(settings: Settings, sim=None) -> Endpoints:
     return Endpoints(cam, robot, gripper)
 
 
+def start_sim(settings: Settings, **kw):
+    """The simulated cell with the device kinds the settings name (``SimProcess.start``)."""
+    from services.settings import SIM_GRIPPER_KIND, SIM_ROBOT_KIND
+    from services.sim.process import SimProcess
+
+    return SimProcess.start(seed=kw.pop("seed", settings.sim.seed), fps=settings.sim.fps,
+                            robot=SIM_ROBOT_KIND[settings.robot.kind],
+                            gripper=SIM_GRIPPER_KIND[settings.gripper.kind], **kw)
+
+
 def needs_sim(settings: Settings) -> bool:
     """True when any device is left to the simulated cell."""
     return (settings.camera.source == "sim" or not settings.robot.port
@@ -63,8 +73,7 @@ class Console(QtCore.QObject):
                  settings_problems: list[str] = (), parent: QtCore.QObject | None = None):
         super().__init__(parent)
         from services.camera.worker import start_capture, stop_capture  # noqa: F401
-        from services.gripper.link import GripperLink
-        from services.robot.link import RobotLink
+        from services.links import make_gripper_link, make_robot_link
         from widgets.main_window import MainWindow
 
         self.settings = settings
@@ -81,8 +90,8 @@ class Console(QtCore.QObject):
         self._shut = False
 
         # [links] robot and gripper, reached the same way for hardware and the simulator
-        self.robot = RobotLink(settings.robot, parent=self)
-        self.gripper = GripperLink(settings.gripper, parent=self)
+        self.robot = make_robot_link(settings.robot, parent=self)
+        self.gripper = make_gripper_link(settings.gripper, parent=self)
         for name, link in (("robot", self.robot), ("gripper", self.gripper)):
             link.log.connect(self.log_pane.append)
             link.protocol_error.connect(lambda m, n=name: self.log_pane.append(
@@ -121,8 +130,9 @@ class Console(QtCore.QObject):
         ep = self.endpoints
         if self.sim is not None:
             self.log_pane.append("info", f"simulated cell running (pid {self.sim.pid}); "
-                                 f"robot {self.sim.robot_address[0]}:{self.sim.robot_address[1]}, "
-                                 f"gripper {self.sim.gripper_port}, camera {self.sim.camera_url}")
+                                 f"robot ({self.sim.robot_kind}) {self.sim.robot_address[0]}:"
+                                 f"{self.sim.robot_address[1]}, gripper ({self.sim.gripper_kind}) "
+                                 f"{self.sim.gripper_port}, camera {self.sim.camera_url}")
         self.window.indicators["camera"].set_state("connecting", ep.camera)
         self.pane.set_source(ep.camera if len(ep.camera) < 48 else "…" + ep.camera[-46:])
         try:

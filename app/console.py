@@ -44,8 +44,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--camera", metavar="SPEC",
                    help="camera source: 'sim', a webcam index, a stream URL, a video file or an "
                         "image folder (overrides the settings)")
-    p.add_argument("--robot", metavar="HOST:PORT", help="robot controller (overrides the settings)")
-    p.add_argument("--gripper", metavar="DEVICE", help="gripper serial device (overrides the settings)")
+    p.add_argument("--robot", metavar="KIND|HOST:PORT",
+                   help="robot controller kind ('line' or 'ur') or address (override the "
+                        "settings; a kind alone runs that kind on the simulated cell)")
+    p.add_argument("--gripper", metavar="KIND|DEVICE",
+                   help="gripper kind ('sentence' or 'robotiq-2f') or serial device (override "
+                        "the settings; a kind alone runs that kind on the simulated cell)")
     p.add_argument("--seed", type=int, help="seed of the simulated scene")
     p.add_argument("--settings", metavar="FILE", type=Path,
                    help="settings file (default: the user's config directory)")
@@ -59,17 +63,21 @@ def add_screenshot_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _settings_from_args(args) -> tuple:
-    from services.settings import load_settings, with_value
+    from services.settings import GRIPPER_KINDS, ROBOT_KINDS, load_settings, with_value
 
     settings, problems = load_settings(args.settings)
     if args.camera:
         settings = with_value(settings, "camera.source", args.camera)
-    if args.robot:
+    if args.robot in ROBOT_KINDS:
+        settings = with_value(settings, "robot.kind", args.robot)
+    elif args.robot:
         host, _, port = args.robot.rpartition(":")
         if not host or not port.isdigit():
             raise SystemExit(f"gripsight: --robot expects HOST:PORT, got {args.robot!r}")
         settings = with_value(with_value(settings, "robot.host", host), "robot.port", int(port))
-    if args.gripper:
+    if args.gripper in GRIPPER_KINDS:
+        settings = with_value(settings, "gripper.kind", args.gripper)
+    elif args.gripper:
         settings = with_value(settings, "gripper.port", args.gripper)
     if args.seed is not None:
         settings = with_value(settings, "sim.seed", args.seed)
@@ -78,15 +86,13 @@ def _settings_from_args(args) -> tuple:
 
 def build(args, app):
     """Start what the settings ask for; returns (console, sim or None)."""
-    from app.composition import Console, needs_sim, resolve_endpoints
+    from app.composition import Console, needs_sim, resolve_endpoints, start_sim
 
     settings, problems = _settings_from_args(args)
     sim = None
     if needs_sim(settings):
-        from services.sim.process import SimProcess
-
         t0 = time.monotonic()
-        sim = SimProcess.start(seed=settings.sim.seed, fps=settings.sim.fps)
+        sim = start_sim(settings)
         problems = [*problems]
         startup = time.monotonic() - t0
     try:

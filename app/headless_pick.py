@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from services.settings import GRIPPER_KINDS, ROBOT_KINDS
+
 __all__ = ["add_arguments", "run", "HeadlessCell", "CycleReport", "teach_from_sim",
            "run_cycles", "PLACE_TOLERANCE_MM"]
 
@@ -75,17 +77,16 @@ class HeadlessCell:
 
         from app.vision_wiring import detector_from_settings
         from services.camera.worker import start_capture
-        from services.gripper.link import GripperLink
+        from services.links import make_gripper_link, make_robot_link
         from services.pick.sequence import PickSequence
-        from services.robot.link import RobotLink
         from services.vision_worker import start_vision
 
         self.app = QtCore.QCoreApplication.instance() or QtCore.QCoreApplication(sys.argv[:1])
         self.settings, self.sim = settings, sim
         self.messages: list[tuple[str, str]] = []
         self._log = log or (lambda level, msg: None)
-        self.robot = RobotLink(settings.robot, poll_pose_hz=None)
-        self.gripper = GripperLink(settings.gripper, poll_status_hz=None)
+        self.robot = make_robot_link(settings.robot, poll_pose_hz=None)
+        self.gripper = make_gripper_link(settings.gripper, poll_status_hz=None)
         for link in (self.robot, self.gripper):
             link.log.connect(self._on_log)
         self.capture = start_capture(sim.camera_url, max_fps=settings.camera.max_fps)
@@ -377,6 +378,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="place position, base frame mm (default: settings pick.place_position_mm)")
     p.add_argument("--sim", action="store_true",
                    help="run on the simulated cell (required headless)")
+    p.add_argument("--robot", choices=ROBOT_KINDS, default=None,
+                   help="robot kind to drive on the simulated cell (default: settings robot.kind)")
+    p.add_argument("--gripper", choices=GRIPPER_KINDS, default=None,
+                   type=lambda v: "robotiq-2f" if v == "robotiq" else v,
+                   help="gripper kind to drive on the simulated cell (default: settings "
+                        "gripper.kind); 'robotiq' is short for 'robotiq-2f'")
     p.add_argument("--json", action="store_true", help="print machine-readable JSON")
     p.add_argument("--seed", type=int, default=None,
                    help="scene seed of the first cycle (cycle i uses seed + i; default: "
@@ -412,11 +419,15 @@ def run(args: argparse.Namespace) -> int:
     if args.cycles < 1:
         print(f"gripsight pick: --cycles must be >= 1, got {args.cycles}", file=sys.stderr)
         return 2
-    from services.settings import load_settings
+    from services.settings import load_settings, with_value
 
     settings, problems = load_settings(args.settings)
     for p in problems:
         print(f"gripsight pick: settings: {p}", file=sys.stderr)
+    if args.robot:
+        settings = with_value(settings, "robot.kind", args.robot)
+    if args.gripper:
+        settings = with_value(settings, "gripper.kind", args.gripper)
     return pick_on_sim(settings, args.model, place=args.place, seed=args.seed,
                        cycles=args.cycles, as_json=args.json)
 
@@ -430,10 +441,10 @@ def pick_on_sim(settings, model_name: str, *, place=None, seed=None, cycles: int
     ``teach_turn_deg`` and ``teach_margin``: a loose box around a turned object)."""
     from PySide6 import QtCore
 
+    from app.composition import start_sim
     from app.pick_calibration import ensure_calibration
     from services.paths import library_dir
     from services.run_log import RunLog
-    from services.sim.process import SimProcess
     from services.vision.models import ModelLibrary, ModelNotFoundError, VisionInputError
 
     out = out or sys.stdout
@@ -461,7 +472,7 @@ def pick_on_sim(settings, model_name: str, *, place=None, seed=None, cycles: int
     except VisionInputError as exc:
         print(f"gripsight pick: model {model_name!r}: {exc}", file=sys.stderr)
         return 1
-    sim = SimProcess.start(seed=seed, fps=settings.sim.fps)
+    sim = start_sim(settings, seed=seed)
     cell = None
     try:
         cell = HeadlessCell(settings, sim, calibration, [model] if model else [],

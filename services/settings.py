@@ -27,7 +27,18 @@ __all__ = [
     "settings_path",
     "with_value",
     "get_value",
+    "ROBOT_KINDS",
+    "GRIPPER_KINDS",
+    "SIM_ROBOT_KIND",
+    "SIM_GRIPPER_KIND",
 ]
+
+
+ROBOT_KINDS = ("line", "ur")
+GRIPPER_KINDS = ("sentence", "robotiq-2f")
+# The simulated cell's names for the same kinds (``gripsight sim --robot/--gripper``).
+SIM_ROBOT_KIND = {"line": "line", "ur": "ur"}
+SIM_GRIPPER_KIND = {"sentence": "sentence", "robotiq-2f": "robotiq"}
 
 
 def _f(default: Any, unit: str, description: str, *, choices: tuple = (), minimum=None,
@@ -46,6 +57,9 @@ class CameraSettings:
 
 @dataclass(frozen=True)
 class RobotSettings:
+    kind: str = _f("line", "", "Controller kind: 'line' (Gripsight's line protocol, "
+                   "docs/protocols.md section 1) or 'ur' (a Universal Robots controller: "
+                   "RTDE, URScript and the Dashboard server)", choices=ROBOT_KINDS)
     host: str = _f("127.0.0.1", "", "Robot controller address (empty: use the simulated cell)")
     port: int = _f(0, "", "Robot controller TCP port (0: the simulated cell's port)",
                    minimum=0, maximum=65535)
@@ -70,6 +84,9 @@ class RobotSettings:
 
 @dataclass(frozen=True)
 class GripperSettings:
+    kind: str = _f("sentence", "", "Gripper kind: 'sentence' (Gripsight's sentence protocol, "
+                   "docs/protocols.md section 2) or 'robotiq-2f' (a Robotiq 2F-85 / 2F-140 "
+                   "over Modbus RTU)", choices=GRIPPER_KINDS)
     port: str = _f("", "", "Serial device of the gripper (empty: the simulated cell's pty)")
     baud: int = _f(115200, "baud", "Serial speed (8N1)", choices=(9600, 19200, 38400, 57600, 115200))
     command_timeout_s: float = _f(2.0, "s", "Time for the gripper to acknowledge a command",

@@ -7,6 +7,7 @@ under the lock, so the camera never holds it while drawing.
 
 from __future__ import annotations
 
+import importlib
 import logging
 import threading
 import time
@@ -16,11 +17,37 @@ import numpy as np
 from services.geometry import Pose, matrix_to_pose, pose_to_matrix
 from services.sim.camera_server import CameraServer
 from services.sim.control import ControlServer
-from services.sim.gripper_sim import GripperSim
-from services.sim.robot_server import RobotServer
 from services.sim.world import DEFAULT_MOUNT, GRIPPER_TCP_MM, HOME_POSE, World, default_intrinsics
 
-__all__ = ["Cell", "CellError"]
+__all__ = ["Cell", "CellError", "SIM_ROBOTS", "SIM_GRIPPERS"]
+
+# One simulated controller per device kind (``gripsight sim --robot/--gripper``), each
+# speaking the wire protocol the real device speaks, all moving the same world.
+# A robot kind is built as ``cls(cell, host=, port=)`` and offers start/stop, up, moving,
+# muted, set_muted, teleport, bring_up/take_down and ``endpoint()`` (its --ready-json
+# entry); a gripper kind is built as ``cls(cell)`` and offers start/stop, port (the
+# pseudo-terminal), status(), reset(), held, lose_object(), muted and dropped_bytes.
+SIM_ROBOTS: dict[str, tuple[str, str]] = {
+    "line": ("services.sim.robot_server", "RobotServer"),
+    "ur": ("services.sim.ur", "URController"),
+}
+SIM_GRIPPERS: dict[str, tuple[str, str]] = {
+    "sentence": ("services.sim.gripper_sim", "GripperSim"),
+    "robotiq": ("services.sim.robotiq", "RobotiqSim"),
+}
+
+
+def _device_class(table: dict[str, tuple[str, str]], what: str, kind: str):
+    try:
+        module, name = table[kind]
+    except KeyError:
+        raise CellError(f"no simulated {what} of kind {kind!r} (kinds: "
+                        f"{', '.join(table)})") from None
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as exc:
+        raise CellError(f"the simulated {what} of kind {kind!r} ({module}.{name}) cannot be "
+                        f"loaded: {exc}") from exc
 
 log = logging.getLogger("gripsight.sim")
 
@@ -44,17 +71,24 @@ class Cell:
         0 picks an ephemeral port.
     n_distractors : int
         Objects besides the two clips.
+    robot_kind, gripper_kind : str
+        Which simulated controller stands in for each device (:data:`SIM_ROBOTS`,
+        :data:`SIM_GRIPPERS`).
     """
 
     def __init__(self, seed: int = 1, *, fps: float = 25.0, host: str = "127.0.0.1",
                  robot_port: int = 0, camera_port: int = 0, control_port: int = 0,
-                 n_distractors: int = 3) -> None:
+                 n_distractors: int = 3, robot_kind: str = "line",
+                 gripper_kind: str = "sentence") -> None:
+        robot_cls = _device_class(SIM_ROBOTS, "robot", robot_kind)
+        gripper_cls = _device_class(SIM_GRIPPERS, "gripper", gripper_kind)
+        self.robot_kind, self.gripper_kind = robot_kind, gripper_kind
         self.lock = threading.RLock()
         self.seed = int(seed)
         self.world = World.random(self.seed, n_distractors=n_distractors)
         self.world.set_flange(pose_to_matrix(HOME_POSE))
-        self.robot = RobotServer(self, host=host, port=robot_port)
-        self.gripper = GripperSim(self)
+        self.robot = robot_cls(self, host=host, port=robot_port)
+        self.gripper = gripper_cls(self)
         self.camera = CameraServer(self, host=host, port=camera_port, fps=fps, seed=self.seed)
         self.control = ControlServer(self, host=host, port=control_port)
         self.started_at = time.monotonic()
@@ -91,8 +125,9 @@ class Cell:
 
     def endpoints(self) -> dict:
         """What a client needs to reach the cell (the ``--ready-json`` line)."""
-        return {"robot": [self.robot.host, self.robot.port], "camera": self.camera.url,
-                "gripper": self.gripper.port, "control": [self.control.host, self.control.port]}
+        return {"robot": self.robot.endpoint(), "camera": self.camera.url,
+                "gripper": self.gripper.port, "control": [self.control.host, self.control.port],
+                "kinds": {"robot": self.robot_kind, "gripper": self.gripper_kind}}
 
     # --- ground truth ------------------------------------------------------------------
 

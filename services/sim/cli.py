@@ -4,7 +4,12 @@ With ``--ready-json`` the process prints exactly one JSON line on stdout once ev
 server listens::
 
     {"robot": ["127.0.0.1", 40123], "camera": "http://127.0.0.1:40124/stream.mjpg",
-     "gripper": "/dev/pts/5", "control": ["127.0.0.1", 40125]}
+     "gripper": "/dev/pts/5", "control": ["127.0.0.1", 40125],
+     "kinds": {"robot": "line", "gripper": "sentence"}}
+
+``--robot`` and ``--gripper`` choose the simulated controller of each device kind; the
+robot entry is ``[host, port]`` for the line protocol and an object with the kind's
+ports for the others (e.g. ``{"kind": "ur", "host": ..., "rtde": 30004, ...}``).
 
 and logs only to stderr. SIGTERM or SIGINT shut it down cleanly.
 """
@@ -51,6 +56,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fps", type=_fps, default=25.0, help="camera frame rate, Hz (default 25)")
     parser.add_argument("--n-distractors", type=int, default=3,
                         help="objects besides the two clips (0..6, default 3)")
+    parser.add_argument("--robot", choices=("line", "ur"), default="line",
+                        help="simulated robot controller: 'line' (Gripsight's line protocol) or "
+                             "'ur' (a Universal Robots controller); default line")
+    parser.add_argument("--gripper", choices=("sentence", "robotiq"), default="sentence",
+                        help="simulated gripper: 'sentence' (Gripsight's sentence protocol) or "
+                             "'robotiq' (a Robotiq 2F over Modbus RTU); default sentence")
     parser.add_argument("--robot-port", type=_port, default=0, help="robot TCP port (0 = any free)")
     parser.add_argument("--camera-port", type=_port, default=0, help="camera HTTP port (0 = any free)")
     parser.add_argument("--control-port", type=_port, default=0,
@@ -73,6 +84,13 @@ def _is_loopback(host: str) -> bool:
         return False
 
 
+def _describe_robot(entry) -> str:
+    if isinstance(entry, dict):
+        ports = ", ".join(f"{k} {v}" for k, v in entry.items() if k not in ("kind", "host"))
+        return f"{entry.get('kind')} at {entry.get('host')} ({ports})"
+    return f"line protocol, tcp {entry[0]}:{entry[1]}"
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the cell until SIGTERM/SIGINT; returns the exit code."""
     logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
@@ -88,7 +106,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         cell = Cell(args.seed, fps=args.fps, host=args.host, robot_port=args.robot_port,
                     camera_port=args.camera_port, control_port=args.control_port,
-                    n_distractors=args.n_distractors)
+                    n_distractors=args.n_distractors, robot_kind=args.robot,
+                    gripper_kind=args.gripper)
     except (OSError, ValueError) as exc:
         print(f"gripsight sim: cannot start the cell: {exc}", file=sys.stderr)
         return 1
@@ -109,9 +128,9 @@ def run(args: argparse.Namespace) -> int:
             sys.stdout.flush()
         else:
             print(f"Gripsight simulated cell (seed {args.seed}) ready:\n"
-                  f"  robot controller  tcp {ep['robot'][0]}:{ep['robot'][1]}\n"
+                  f"  robot controller  {_describe_robot(ep['robot'])}\n"
                   f"  camera stream     {ep['camera']}\n"
-                  f"  gripper serial    {ep['gripper']} (115200 8N1)\n"
+                  f"  gripper serial    {ep['gripper']} (115200 8N1, {args.gripper})\n"
                   f"  control port      tcp {ep['control'][0]}:{ep['control'][1]} (JSON lines)\n"
                   "Ctrl-C to stop.", flush=True)
         parent = os.getppid()

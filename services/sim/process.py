@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-__all__ = ["SimProcess", "SimProcessError", "SimStartError", "SimControlError"]
+__all__ = ["robot_address", "SimProcess", "SimProcessError", "SimStartError", "SimControlError"]
 
 
 class SimProcessError(RuntimeError):
@@ -46,6 +46,13 @@ def _tail(path: Path, n: int = 4000) -> str:
     return data[-n:].decode("utf-8", "replace").strip() or "(empty log)"
 
 
+def robot_address(entry) -> tuple[str, int]:
+    """(host, port) a robot link connects to: the line port, or a UR's RTDE port."""
+    if isinstance(entry, dict):
+        return (str(entry["host"]), int(entry["rtde"] if "rtde" in entry else entry["port"]))
+    return (str(entry[0]), int(entry[1]))
+
+
 class SimProcess:
     """A running ``python -m services.sim --ready-json`` child. Use :meth:`start`."""
 
@@ -55,7 +62,13 @@ class SimProcess:
         self.endpoints = endpoints
         self.log_path = log_path
         self._own_log = own_log
-        self.robot_address: tuple[str, int] = (endpoints["robot"][0], int(endpoints["robot"][1]))
+        kinds = endpoints.get("kinds", {})
+        self.robot_kind: str = kinds.get("robot", "line")
+        self.gripper_kind: str = kinds.get("gripper", "sentence")
+        # The robot's ready entry as the sim sent it: [host, port] for the line protocol,
+        # an object with the kind's ports for the others.
+        self.robot_endpoint = endpoints["robot"]
+        self.robot_address: tuple[str, int] = robot_address(self.robot_endpoint)
         self.camera_url: str = endpoints["camera"]
         self.frame_url: str = self.camera_url.rsplit("/", 1)[0] + "/frame.jpg"
         self.gripper_port: str = endpoints["gripper"]
@@ -68,7 +81,8 @@ class SimProcess:
 
     @classmethod
     def start(cls, seed: int = 1, *, fps: float = 25.0, log_path: str | os.PathLike | None = None,
-              timeout_s: float = 15.0, extra_args: tuple[str, ...] | list[str] = ()) -> SimProcess:
+              timeout_s: float = 15.0, extra_args: tuple[str, ...] | list[str] = (),
+              robot: str = "line", gripper: str = "sentence") -> SimProcess:
         """Launch the cell and wait for its ready line.
 
         Parameters
@@ -83,6 +97,8 @@ class SimProcess:
             How long to wait for the ready line.
         extra_args : sequence of str
             More ``gripsight sim`` options (e.g. ``("--robot-port", "5000")``).
+        robot, gripper : str
+            The simulated device kinds (``gripsight sim --robot/--gripper``).
 
         Raises
         ------
@@ -99,7 +115,8 @@ class SimProcess:
             path.parent.mkdir(parents=True, exist_ok=True)
         cmd = [sys.executable, "-m", "services.sim", "--ready-json", "--exit-with-parent",
                "--seed", str(int(seed)),
-               "--fps", repr(float(fps)), *[str(a) for a in extra_args]]
+               "--fps", repr(float(fps)), "--robot", robot, "--gripper", gripper,
+               *[str(a) for a in extra_args]]
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         with open(path, "ab") as log:
             popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,

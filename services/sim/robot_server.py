@@ -167,6 +167,10 @@ class RobotServer:
 
     # --- life cycle --------------------------------------------------------------------
 
+    def endpoint(self) -> list:
+        """The ``--ready-json`` robot entry: ``[host, port]`` of the line protocol."""
+        return [self.host, self.port]
+
     @property
     def up(self) -> bool:
         return self._listener is not None
