@@ -56,16 +56,18 @@ def test_ping_and_pose_at_home(robot):
 
 def test_move_takes_distance_over_speed_and_the_pose_moves_meanwhile(robot, sim):
     t0 = time.monotonic()
-    robot.send(_movel(1, 450, 80, 340, 200.0))  # 100 mm at 200 mm/s
+    # 100 mm at 100 mm/s: a second of motion, so that the ground-truth query below still
+    # lands mid-motion on a loaded machine (at 200 mm/s it failed at load 9 on 2 cores)
+    robot.send(_movel(1, 450, 80, 340, 100.0))
     assert robot.reply() == rp.Ok(1)
     time.sleep(0.2)
     robot.send(rp.GetPose(2))
     mid = robot.reply()
     assert 5.0 < mid.values[1] < 75.0, mid  # part-way along y
     assert sim.truth()["moving"] is True
-    assert robot.reply(timeout=3.0) == rp.Done(1)
+    assert robot.reply(timeout=4.0) == rp.Done(1)
     took = time.monotonic() - t0
-    assert 0.45 < took < 1.0, took  # 0.5 s of motion; generous upper bound for a loaded machine
+    assert 0.95 < took < 2.0, took  # 1 s of motion; generous upper bound for a loaded machine
     robot.send(rp.GetPose(3))
     assert np.allclose(robot.reply().values[:3], (450, 80, 340), atol=1e-3)
     assert sim.truth()["moving"] is False
