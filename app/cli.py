@@ -24,6 +24,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+#: The thread policy (services.thread_policy) of each command; the rest are "headless".
+_THREAD_ROLE = {"console": "console", "screenshot": "console", "sim": "sim"}
+
+
 def _available() -> dict[str, tuple[str, str]]:
     out = {}
     for name, (mod, help_) in COMMANDS.items():
@@ -59,6 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_module", None):
         parser.print_help()
         return 2
+    from services import thread_policy
+
+    thread_policy.apply(_THREAD_ROLE.get(args._command, "headless"))
     m = importlib.import_module(args._module)
     runner = getattr(m, f"run_{args._command}", None) or m.run
     return int(runner(args) or 0)

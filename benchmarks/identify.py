@@ -11,7 +11,8 @@ the image, boxed on its top face (full face, then its left and right halves), in
 order yellow clip, white clip, blue box, red card, green tag, ... so the 5-model set
 holds the five objects in the frames and the 20-model set adds the rest and halves.
 
-Timing: cv2.setNumThreads(1) and single-threaded BLAS; an Identifier is built once per
+Timing: the vision process's thread policy (services.thread_policy, role "vision":
+one BLAS thread, one OpenCV thread); an Identifier is built once per
 model set (model crops described once, outside the timing), two warm-up frames, then
 each frame's wall time around ``Identifier.identify`` and the stage times it reports
 (detect = frame keypoints + descriptors, shared by all models; match = k-NN ratio
@@ -24,18 +25,14 @@ and p95 in ms. A script: it prints figures, asserts nothing.
 
 from __future__ import annotations
 
-import os
-
-for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_v, "1")
-
 import argparse  # noqa: E402
 import json  # noqa: E402
+import os
 import time  # noqa: E402
 
-import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
+from services import thread_policy  # noqa: E402
 from services.sim.render import Renderer, project_point  # noqa: E402
 from services.sim.world import World, default_intrinsics, home_camera_pose  # noqa: E402
 from services.vision.features import DETECTORS, DetectorSettings  # noqa: E402
@@ -122,7 +119,7 @@ def main(argv=None) -> int:
     ap.add_argument("--models", default="1,5,20", help="model counts, comma-separated")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    cv2.setNumThreads(1)
+    policy = thread_policy.apply("vision")  # as the console's identification process
     counts = [int(c) for c in args.models.split(",")]
     dets = DETECTORS if args.detector == "ALL" else (args.detector,)
     images = frames(args.frames)
@@ -139,7 +136,8 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps({"frames": args.frames, "loadavg": load, "results": results}, indent=2))
         return 0
-    print(f"{args.frames} frames 640x480, cv2 threads {cv2.getNumThreads()}, "
+    print(f"{args.frames} frames 640x480, thread policy 'vision': BLAS "
+          f"{'/'.join(str(p['threads']) for p in policy['blas'])}, OpenCV {policy['opencv']}, "
           f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} (2 cores)")
     print(f"{'detector/models':<16}" + "".join(f"{s + ' med/p95 ms':>22}" for s in STAGES)
           + f"{'accepted':>10}")

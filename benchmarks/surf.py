@@ -22,28 +22,25 @@ Definitions (pairs img1 -> imgK, K = 2..6, ground-truth homography H = H1toKp):
   img1's four corners with a mean error under 5 px against H.
 
 Quality figures use the images at their original size (no resizing). Timing uses
-graf/img1 resized to 640x480 (INTER_AREA), cv2.setNumThreads(1) and a single BLAS
-thread, median of 15 runs after 2 warm-up runs; the methods take turns run by run.
+graf/img1 resized to 640x480 (INTER_AREA), the vision process's thread policy
+(services.thread_policy: one BLAS thread, one OpenCV thread), median wall and CPU time
+of 15 runs after 2 warm-up runs; the methods take turns run by run.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import os
+import sys
+import time
+from pathlib import Path
 
-# single-threaded BLAS for honest timings (numpy reads these at import)
-for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_v, "1")
-
-import argparse  # noqa: E402
-import json  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
+import cv2
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from services import thread_policy  # noqa: E402
 from services.vision.surf import Surf  # noqa: E402
 
 SEQUENCES = ["graf", "wall", "boat", "bark", "bikes", "trees", "leuven", "ubc", "iguazu"]
@@ -141,29 +138,32 @@ def timing(data: Path, threshold: float, runs: int = 15) -> dict:
     """Median single-thread ``detectAndCompute`` time per method. The methods take
     turns, run by run, so that a change in the machine's state (another job, the CPU's
     clock) falls on all of them alike and the ratios compare like with like."""
-    cv2.setNumThreads(1)
     img = read_image(data / "graf", "img1")
     img = cv2.resize(img, (640, 480), interpolation=cv2.INTER_AREA)
     methods = make_methods(threshold)
     ts = {name: [] for name in methods}
+    cpu = {name: [] for name in methods}
     td, tc = [], []
     kps = {}
     for i in range(runs + 2):
         for name, (det, _) in methods.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             kps[name], _ = det.detectAndCompute(img, None)
-            t = time.perf_counter() - t0
+            t, c = time.perf_counter() - t0, time.process_time() - c0
             if i >= 2:  # two warm-up runs
                 ts[name].append(t)
+                cpu[name].append(c)
                 if name == "Surf":
                     td.append(det.last_timing["detect"])
                     tc.append(det.last_timing["describe"])
-    out = {name: {"median_ms": 1e3 * float(np.median(ts[name])), "keypoints": len(kps[name])}
-           for name in methods}
+    out = {name: {"median_ms": 1e3 * float(np.median(ts[name])),
+                  "cpu_median_ms": 1e3 * float(np.median(cpu[name])),
+                  "keypoints": len(kps[name])} for name in methods}
     out["Surf"]["detect_ms"] = 1e3 * float(np.median(td))
     out["Surf"]["describe_ms"] = 1e3 * float(np.median(tc))
     for name in out:
         out[name]["ratio_to_sift"] = out[name]["median_ms"] / out["SIFT"]["median_ms"]
+    out["loadavg"] = os.getloadavg()[0]
     return out
 
 
@@ -175,6 +175,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sequences", nargs="*", default=SEQUENCES)
     args = ap.parse_args(argv)
     data: Path = args.data_dir
+    policy = thread_policy.apply("vision")  # as the console's identification process
 
     methods = make_methods(args.threshold)
     results: dict = {m: {} for m in methods}
@@ -224,13 +225,16 @@ def main(argv=None) -> int:
         print(f"{m:<5} mean repeatability {s['mean_repeatability']:.3f}  mean matching score "
               f"{s['mean_matching_score']:.3f}  homographies ok {s['homographies_ok']}/{s['pairs']}")
     print()
-    print("detectAndCompute on graf/img1 at 640x480, single thread, median of 15 runs:")
+    print(f"detectAndCompute on graf/img1 at 640x480, thread policy 'vision' (BLAS "
+          f"{'/'.join(str(p['threads']) for p in policy['blas'])}, OpenCV {policy['opencv']}), "
+          f"median of 15 runs, load average {tim['loadavg']:.2f} (2 cores):")
     for m in names:
         t = tim[m]
         extra = ""
         if m == "Surf":
             extra = f"  (detect {t['detect_ms']:.1f} ms + describe {t['describe_ms']:.1f} ms)"
-        print(f"  {m:<5} {t['median_ms']:7.1f} ms  {t['ratio_to_sift']:5.2f} x SIFT  "
+        print(f"  {m:<5} {t['median_ms']:7.1f} ms wall {t['cpu_median_ms']:7.1f} ms CPU  "
+              f"{t['ratio_to_sift']:5.2f} x SIFT  "
               f"{t['keypoints']:5d} keypoints{extra}")
     return 0
 

@@ -100,7 +100,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"gripsight sim: refusing to bind {args.host!r}: not a loopback address "
               "(pass --allow-remote to expose the unauthenticated cell)", file=sys.stderr)
         return 2
+    from services import thread_policy
     from services.sim.cell import Cell  # heavy imports after argument checks
+
+    thread_policy.apply("sim")  # the renderer shares the two cores with the console
 
     t0 = time.monotonic()
     try:

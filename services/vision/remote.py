@@ -25,6 +25,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from services import thread_policy
 from services.vision.features import DetectorSettings
 from services.vision.results import Identification
 
@@ -57,8 +58,12 @@ def _recv(stream):
 
 
 def _serve(inp, out) -> None:  # runs in the child
+    from services import thread_policy
     from services.vision.identify import Identifier
 
+    # The parent set the BLAS variables before numpy loaded (child_env); this also
+    # limits OpenCV and any pool that ignored them.
+    thread_policy.apply("vision")
     identifier = None
     while True:
         try:
@@ -72,6 +77,8 @@ def _serve(inp, out) -> None:  # runs in the child
             if kind == "detector":
                 identifier = Identifier((), detector=msg[1])
                 _send(out, (True, None))
+            elif kind == "threads":
+                _send(out, (True, thread_policy.in_force()))
             elif kind == "models":
                 identifier.set_models(msg[1])
                 _send(out, (True, None))
@@ -104,7 +111,7 @@ class RemoteIdentifier:
         self._start()
 
     def _start(self) -> None:
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env = {**thread_policy.child_env("vision"), "PYTHONUNBUFFERED": "1"}
         self._proc = subprocess.Popen([sys.executable, "-m", "services.vision.remote"],
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                       env=env, close_fds=True)
@@ -146,6 +153,12 @@ class RemoteIdentifier:
     @property
     def pid(self) -> int | None:
         return None if self._proc is None else self._proc.pid
+
+    def thread_state(self) -> dict:
+        """The vision process's own report of its threads (``thread_policy.in_force``)."""
+        if self._proc is None:
+            self._start()
+        return self._request(("threads",))
 
     def set_models(self, models: Sequence) -> None:
         """Identify these models from the next frame on."""

@@ -1,9 +1,13 @@
 """Identification in a child process gives what the in-process Identifier gives."""
 
+import os
+
 import numpy as np
 import pytest
 
+from services import thread_policy
 from services.geometry import Pose, pose_to_matrix
+from services.thread_policy import POLICIES
 from services.vision.features import DetectorSettings
 from services.vision.identify import Identifier
 from services.vision.models import teach
@@ -64,3 +68,28 @@ def test_close_ends_the_child(scene):
     proc = remote._proc
     remote.close()
     assert proc.poll() is not None
+
+
+def test_the_thread_policy_is_in_force_inside_the_vision_process(scene, monkeypatch):
+    # A parent asking for more threads does not change what the vision process runs with.
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
+    monkeypatch.setenv("OMP_NUM_THREADS", "2")
+    with RemoteIdentifier(scene[2]) as remote:
+        state = remote.thread_state()   # measured by the child itself
+        assert state["pid"] == remote.pid != os.getpid()
+        blas = [p for p in state["blas"] if p["user_api"] == "blas"]
+        assert blas, state   # numpy's OpenBLAS at least
+        assert all(p["threads"] == POLICIES["vision"].blas for p in blas), state
+        assert state["opencv"] == POLICIES["vision"].opencv
+        thread_policy.check("vision", state)
+
+
+def test_a_policy_not_in_force_is_named():
+    state = {"pid": 1, "opencv": 4,
+             "blas": [{"library": "libopenblas.so", "api": "openblas", "user_api": "blas",
+                       "threads": 2}]}
+    with pytest.raises(thread_policy.ThreadPolicyError, match="libopenblas.so has 2.*OpenCV has 4"):
+        thread_policy.check("vision", state)
+    with pytest.raises(thread_policy.ThreadPolicyError, match="no thread policy for role 'gpu'"):
+        thread_policy.child_env("gpu")
+    assert thread_policy.child_env("vision", {})["OPENBLAS_NUM_THREADS"] == "1"
