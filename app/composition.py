@@ -69,6 +69,8 @@ def needs_sim(settings: Settings) -> bool:
 class Console(QtCore.QObject):
     """Builds and connects the console; :meth:`shutdown` stops every thread and link."""
 
+    frame_shown = QtCore.Signal(object)   # the Frame the pane now shows (GUI thread)
+
     def __init__(self, settings: Settings, endpoints: Endpoints, *, sim=None,
                  settings_problems: list[str] = (), parent: QtCore.QObject | None = None):
         super().__init__(parent)
@@ -136,7 +138,8 @@ class Console(QtCore.QObject):
         self.window.indicators["camera"].set_state("connecting", ep.camera)
         self.pane.set_source(ep.camera if len(ep.camera) < 48 else "…" + ep.camera[-46:])
         try:
-            thread, worker = start_capture(ep.camera, max_fps=self.settings.camera.max_fps)
+            thread, worker = start_capture(ep.camera, max_fps=self.settings.camera.max_fps,
+                                           on_frame=self.vision.tracker.step)
         except Exception as exc:  # a camera that does not open: say so, stay up
             self._camera_error(str(exc))
         else:
@@ -195,6 +198,7 @@ class Console(QtCore.QObject):
         self.frames_received += 1
         self.pane.set_frame(frame.image)
         self.latest_frame = frame
+        self.frame_shown.emit(frame)
 
     def latest(self):
         """The newest frame the console has, or None."""

@@ -114,6 +114,9 @@ class PickController(QtCore.QObject):
         lw.models_changed.connect(lambda models: self.panel.set_models(m.name for m in models))
         self.panel.set_models(m.name for m in lw.models)
         self.vision.detections.connect(self._on_detections)
+        # the readout's image position follows every frame; its 3-D rows come from the
+        # sequence's verified measurements only
+        self.vision.tracks_changed.connect(self.readout.show_image_positions)
 
         self._tick = QtCore.QTimer(self)
         self._tick.setInterval(100)

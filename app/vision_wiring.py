@@ -6,6 +6,11 @@
         --identified(VisionResult)--> [overlays, MatchView, LibraryWidget status]
                                   --> VisionController.detections (readout, pick)
     [IdentifyWorker] --errored--> [LogPane];  [LibraryWidget] --problem--> [LogPane]
+    [IdentifyWorker] --identified--> [Tracker.verify]   (accepted detections seed tracks)
+    [CaptureWorker (capture thread)] --on_frame--> [Tracker.step]
+    [Console.frame_shown(frame)] --Tracker.state(seq)--> [TrackOverlay]
+                                                     --> tracks_changed (readout)
+The pick and the 3-D position take ``identified`` results only, never a track.
 
 Built by :func:`attach_vision` at the end of ``Console.__init__``; stopped by
 ``Console.shutdown``.
@@ -13,12 +18,16 @@ Built by :func:`attach_vision` at the end of ``Console.__init__``; stopped by
 
 from __future__ import annotations
 
+import collections
+import time
+
 from PySide6 import QtCore, QtWidgets
 
 from services.paths import library_dir
 from services.vision.features import DetectorSettings
 from services.vision.models import ModelLibrary, Thresholds
 from services.vision.results import Identification
+from services.vision.tracking import Tracker
 from services.vision_worker import VisionResult, start_vision, stop_vision
 from widgets.library import LibraryWidget
 from widgets.overlays import (
@@ -26,6 +35,7 @@ from widgets.overlays import (
     HeatMapOverlay,
     KeypointOverlay,
     MatchView,
+    TrackOverlay,
     add_toggle,
     best_detection,
 )
@@ -61,6 +71,7 @@ class VisionController(QtCore.QObject):
 
     detections = QtCore.Signal(object)   # VisionResult of every identified frame
     models_changed = QtCore.Signal(object)
+    tracks_changed = QtCore.Signal(object)   # TrackedFrame of every shown frame
 
     def __init__(self, console, *, parent: QtCore.QObject | None = None) -> None:
         super().__init__(parent if parent is not None else console)
@@ -86,14 +97,22 @@ class VisionController(QtCore.QObject):
         # [overlays] on the pane, each toggled from the pane's bar and the View menu
         self.keypoints = KeypointOverlay(pane.view_box)
         self.outlines = DetectionOverlay(pane.view_box)
+        self.tracks = TrackOverlay(pane.view_box)
+        # the capture thread steps it (Console.start hands tracker.step to the worker)
+        self.tracker = Tracker()
+        #: (frame timestamp, time its overlay was drawn), monotonic s, newest last
+        self.overlay_log: collections.deque = collections.deque(maxlen=2000)
         self.heat_map = HeatMapOverlay(pane.view_box)
         bar, menu = pane.overlay_bar, window.view_menu
         self.toggles = {
             "keypoints": add_toggle(bar, menu, "Keypoints", checked=True,
                                     tooltip="The frame's keypoints as small circles"),
             "outlines": add_toggle(bar, menu, "Outlines", checked=True,
-                                   tooltip="Outline, centre and scores of each candidate: "
-                                           "green accepted, red rejected"),
+                                   tooltip="Outline, centre and angle of each object on "
+                                           "every frame: solid green verified by the "
+                                           "newest identification, dashed amber followed "
+                                           "by optical flow only; red: rejected "
+                                           "candidates"),
             "heat_map": add_toggle(bar, menu, "Heat map", checked=False,
                                    tooltip="Back projection of the selected model's "
                                            "hue–saturation histogram"),
@@ -103,6 +122,7 @@ class VisionController(QtCore.QObject):
         }
         self.toggles["keypoints"].toggled.connect(self.keypoints.set_visible)
         self.toggles["outlines"].toggled.connect(self.outlines.set_visible)
+        self.toggles["outlines"].toggled.connect(self.tracks.set_visible)
         self.toggles["heat_map"].toggled.connect(self._heat_toggled)
         self.toggles["matches"].toggled.connect(self._matches_toggled)
         self.rate_label = QtWidgets.QLabel("vision: –")
@@ -120,6 +140,7 @@ class VisionController(QtCore.QObject):
         # callable connected to a worker's signal in the worker's thread
         self.worker.errored.connect(self._on_vision_error)
         self.worker.rate_changed.connect(self._on_rate)
+        console.frame_shown.connect(self._on_frame_shown)
 
         # [teaching] pane drag -> dialog -> library -> worker
         pane.roi_selected.connect(self.open_teach_dialog)
@@ -139,6 +160,7 @@ class VisionController(QtCore.QObject):
     # --- models and teaching ------------------------------------------------------------
     def _on_models(self, models) -> None:
         self.worker.set_models(models)
+        self.tracker.clear()
         self.models_changed.emit(models)
 
     def _teach_new(self) -> None:
@@ -200,10 +222,11 @@ class VisionController(QtCore.QObject):
         self.latest_result = result
         self.results_received += 1
         ident = result.identification
+        self.tracker.verify(result)
         if self.toggles["keypoints"].isChecked():
             self.keypoints.update(ident)
         if self.toggles["outlines"].isChecked():
-            self.outlines.update(ident)
+            self.outlines.update(ident, accepted=False)   # accepted: tracks, every frame
         if self.toggles["heat_map"].isChecked():
             self.heat_map.update(ident)
         if self.toggles["matches"].isChecked():
@@ -213,6 +236,21 @@ class VisionController(QtCore.QObject):
         self.rate_label.setText(f"vision: {self.worker.rate_hz:.1f} Hz · "
                                 f"{result.elapsed_ms:.0f} ms")
         self.detections.emit(result)
+
+    @QtCore.Slot(object)
+    def _on_frame_shown(self, frame) -> None:
+        if self._shut:
+            return
+        tracked = self.tracker.state(frame.seq)
+        if tracked is None:
+            return
+        if self.toggles["outlines"].isChecked():
+            self.tracks.update(tracked)
+        self.overlay_log.append((frame.timestamp, time.monotonic()))
+        for end in tracked.ended:
+            self.console.log_pane.append("info", f"tracking: {end.model_name} lost on frame "
+                                         f"{end.seq}: {end.reason}")
+        self.tracks_changed.emit(tracked)
 
     @QtCore.Slot(str)
     def _on_vision_error(self, message: str) -> None:

@@ -8,6 +8,9 @@ per frame.
 - :class:`DetectionOverlay`: outline, centre cross, direction of the model's x axis and a
   label with name, inliers, colour score and angle, green when accepted, red with the
   reason when rejected (the paper's Fig. 7).
+- :class:`TrackOverlay`: the tracked objects at camera rate (outline, centre cross,
+  angle and a label): a solid green outline while the newest identification agrees
+  (verified), a dashed amber one while only the optical flow follows it (tracked).
 - :class:`HeatMapOverlay`: the back projection of the selected model (or the strongest
   of all models) as a colour-mapped, translucent image over the frame.
 - :class:`MatchView`: the model crop beside the frame with lines between the matched
@@ -25,11 +28,12 @@ from PySide6 import QtCore, QtGui, QtWidgets
 
 from services.vision.results import Detection, Identification
 
-__all__ = ["KeypointOverlay", "DetectionOverlay", "HeatMapOverlay", "MatchView",
+__all__ = ["KeypointOverlay", "DetectionOverlay", "TrackOverlay", "HeatMapOverlay", "MatchView",
            "add_toggle", "best_detection", "detection_label"]
 
 _GREEN = (40, 230, 90)
 _RED = (255, 70, 60)
+_AMBER = (255, 190, 40)
 _NAN2 = np.array([[np.nan, np.nan]])
 
 
@@ -124,19 +128,14 @@ class DetectionOverlay:
         # A wild homography (rejected as implausible) can throw corners far away.
         return bool(np.all(np.isfinite(c)) and np.all(c > (-w, -h)) and np.all(c < (2 * w, 2 * h)))
 
-    def _shape_of(self, d: Detection) -> np.ndarray:
-        c = np.asarray(d.corners, dtype=float) + 0.5
-        x, y = np.asarray(d.centre, dtype=float) + 0.5
-        s = self.cross_px
-        parts = [c, c[:1], _NAN2,
-                 [[x - s, y], [x + s, y]], _NAN2, [[x, y - s], [x, y + s]], _NAN2]
-        if d.angle_deg is not None:  # the model's x axis at the centre (the gripper's angle)
-            a = np.radians(d.angle_deg)
-            parts += [[[x, y], [x + 2.5 * s * np.cos(a), y + 2.5 * s * np.sin(a)]], _NAN2]
-        return np.vstack(parts)
+    def _shape_of(self, d) -> np.ndarray:
+        return outline_shape(d, self.cross_px)
 
-    def update(self, ident: Identification) -> None:
-        dets = [d for d in ident.detections if self._drawable(d, ident.frame_shape)]
+    def update(self, ident: Identification, *, accepted: bool = True) -> None:
+        """Draw the frame's candidates; ``accepted=False`` leaves the accepted ones to a
+        :class:`TrackOverlay`, which draws them at camera rate."""
+        dets = [d for d in ident.detections if self._drawable(d, ident.frame_shape)
+                and (accepted or not d.accepted)]
         dets.sort(key=lambda d: (not d.accepted, -d.inliers))
         for item, group in ((self.accepted_item, [d for d in dets if d.accepted]),
                             (self.rejected_item, [d for d in dets if not d.accepted])):
@@ -163,6 +162,96 @@ class DetectionOverlay:
 
     def set_visible(self, on: bool) -> None:
         for item in (self.accepted_item, self.rejected_item, *self.labels):
+            item.setVisible(on)
+        if on:
+            for label in self.labels[len(self.shown):]:
+                label.hide()
+
+
+def outline_shape(d, cross_px: float) -> np.ndarray:
+    """Polyline (NaN-separated) of an outline, centre cross and angle stroke, drawn at
+    pixel centres; ``d`` has ``corners``, ``centre`` and ``angle_deg``."""
+    c = np.asarray(d.corners, dtype=float) + 0.5
+    x, y = np.asarray(d.centre, dtype=float) + 0.5
+    s = cross_px
+    parts = [c, c[:1], _NAN2,
+             [[x - s, y], [x + s, y]], _NAN2, [[x, y - s], [x, y + s]], _NAN2]
+    if d.angle_deg is not None:  # the model's x axis at the centre (the gripper's angle)
+        a = np.radians(d.angle_deg)
+        parts += [[[x, y], [x + 2.5 * s * np.cos(a), y + 2.5 * s * np.sin(a)]], _NAN2]
+    return np.vstack(parts)
+
+
+def track_label(t, now: float) -> str:
+    """The overlay text of a track: name, state, age of its last verification."""
+    age_ms = max(0.0, (now - t.verified_at) * 1e3)
+    head = f"{t.model_name} ✓ verified" if t.verified else f"{t.model_name} ↝ tracked"
+    return f"{head} {age_ms:.0f} ms ago\n{t.inliers} flow points · {t.angle_deg:.1f}°"
+
+
+class TrackOverlay:
+    """Tracked objects on every frame: verified solid green, tracked dashed amber.
+
+    Parameters
+    ----------
+    view_box : pg.ViewBox
+    max_labels : int, keyword-only
+    cross_px : float, keyword-only
+    """
+
+    def __init__(self, view_box: pg.ViewBox, *, max_labels: int = 8,
+                 cross_px: float = 8.0) -> None:
+        self.cross_px = float(cross_px)
+        self.verified_item = pg.PlotCurveItem(pen=pg.mkPen(*_GREEN, width=2.5),
+                                              connect="finite")
+        dashed = pg.mkPen(*_AMBER, width=2.5)
+        dashed.setStyle(QtCore.Qt.PenStyle.DashLine)
+        self.tracked_item = pg.PlotCurveItem(pen=dashed, connect="finite")
+        for item in (self.verified_item, self.tracked_item):
+            item.setZValue(32)
+            view_box.addItem(item, ignoreBounds=True)
+        self.labels: list[pg.TextItem] = []
+        for _ in range(int(max_labels)):
+            label = pg.TextItem("", anchor=(0.0, 1.0), fill=pg.mkBrush(0, 0, 0, 160))
+            label.setZValue(33)
+            label.hide()
+            view_box.addItem(label, ignoreBounds=True)
+            self.labels.append(label)
+        self.shown: tuple = ()
+        self.seq: int | None = None
+        self.updates = 0
+
+    def update(self, tracked) -> None:
+        """Show a ``TrackedFrame`` (its ``tracks``, ``seq``, ``timestamp``)."""
+        tracks = tuple(tracked.tracks)
+        for item, group in ((self.verified_item, [t for t in tracks if t.verified]),
+                            (self.tracked_item, [t for t in tracks if not t.verified])):
+            xy = (np.vstack([outline_shape(t, self.cross_px) for t in group]) if group
+                  else np.zeros((0, 2)))
+            item.setData(x=xy[:, 0], y=xy[:, 1], connect="finite")
+        for i, label in enumerate(self.labels):
+            if i < len(tracks):
+                t = tracks[i]
+                label.setText(track_label(t, tracked.timestamp),
+                              color=_GREEN if t.verified else _AMBER)
+                label.setPos(float(t.corners[:, 0].min()) + 0.5,
+                             float(t.corners[:, 1].min()) + 0.5)
+                label.show()
+            else:
+                label.hide()
+        self.shown = tracks
+        self.seq = tracked.seq
+        self.updates += 1
+
+    def clear(self) -> None:
+        for item in (self.verified_item, self.tracked_item):
+            item.setData(x=np.zeros(0), y=np.zeros(0))
+        for label in self.labels:
+            label.hide()
+        self.shown = ()
+
+    def set_visible(self, on: bool) -> None:
+        for item in (self.verified_item, self.tracked_item, *self.labels):
             item.setVisible(on)
         if on:
             for label in self.labels[len(self.shown):]:

@@ -5,6 +5,10 @@ paper's binocular eqs. (2)-(4), with X, Y, Z in camera 1's frame and in the robo
 frame (mm), the disparity (px), the 1-sigma uncertainty of the base position (mm) and
 the gap between the two viewing rays (mm). Filled after each two-view measurement.
 
+Below it, each tracked object's image position (centre, angle) on every camera frame,
+marked verified or tracked (:meth:`XyzReadout.show_image_positions`); the 3-D
+position comes from verified identifications only.
+
 The readout reads a measurement by its attributes (``model``, ``triangulation``,
 ``binocular``, each with ``camera_mm``, ``base_mm``, ``sigma_base_mm``,
 ``disparity_px``, ``ray_gap_mm``); it builds nothing.
@@ -40,8 +44,14 @@ class XyzReadout(QtWidgets.QGroupBox):
         self.note = QtWidgets.QLabel("no measurement yet: Measure or Pick an object")
         self.note.setObjectName("xyz_note")
         self.note.setWordWrap(True)
+        self.image_positions = QtWidgets.QLabel("image: no object tracked")
+        self.image_positions.setObjectName("xyz_image_positions")
+        self.image_positions.setToolTip("Centre and angle of each object in the live image, "
+                                        "every frame: verified (the newest identification "
+                                        "agrees) or tracked (optical flow alone)")
         lay = QtWidgets.QVBoxLayout(self)
         lay.addWidget(self.table)
+        lay.addWidget(self.image_positions)
         lay.addWidget(self.note)
         self._rows: dict[tuple[str, str], int] = {}
 
@@ -72,6 +82,14 @@ class XyzReadout(QtWidgets.QGroupBox):
                 item.setTextAlignment(QtCore.Qt.AlignmentFlag.AlignRight
                                       | QtCore.Qt.AlignmentFlag.AlignVCenter)
             self.table.setItem(r, c, item)
+
+    def show_image_positions(self, tracked) -> None:
+        """Each track's centre (px) and angle on a frame (a ``TrackedFrame``)."""
+        lines = [f"image: {t.model_name} ({t.centre[0]:.1f}, {t.centre[1]:.1f}) px · "
+                 f"{t.angle_deg:.1f}° · {t.state}" for t in tracked.tracks]
+        text = "\n".join(lines) if lines else "image: no object tracked"
+        if text != self.image_positions.text():
+            self.image_positions.setText(text)
 
     def show_measurement(self, m) -> None:
         """Show (or update) one object's measurement."""

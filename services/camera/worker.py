@@ -60,6 +60,10 @@ class CaptureWorker(QtCore.QObject):
         Longest wait between attempts to re-open a lost source.
     fps_window_s : float, keyword-only
         ``fps_measured`` is emitted once per window with the published rate.
+    on_frame : callable, optional, keyword-only
+        Called in the capture thread with each Frame before it is published (the
+        tracker, ``services.vision.tracking.Tracker.step``); an exception it raises is
+        reported on ``errored`` and the frame is still published.
 
     Signals (emitted in the thread that made the worker)
     -------
@@ -75,7 +79,7 @@ class CaptureWorker(QtCore.QObject):
 
     def __init__(self, source: FrameSource, *, max_fps: float | None = None,
                  reopen_max_s: float = 5.0, fps_window_s: float = 1.0,
-                 parent: QtCore.QObject | None = None) -> None:
+                 on_frame=None, parent: QtCore.QObject | None = None) -> None:
         super().__init__(parent)
         if max_fps is not None and not max_fps > 0:
             raise ValueError(f"max_fps must be positive, got {max_fps!r}")
@@ -83,6 +87,7 @@ class CaptureWorker(QtCore.QObject):
         self.max_fps = max_fps
         self.reopen_max_s = float(reopen_max_s)
         self.fps_window_s = float(fps_window_s)
+        self.on_frame = on_frame
         self._lock = threading.Lock()
         self._latest: Frame | None = None
         self._stop = threading.Event()
@@ -150,6 +155,13 @@ class CaptureWorker(QtCore.QObject):
             self._running = False
             self.finished.emit()
 
+    def _run_hook(self, frame: Frame) -> None:
+        try:
+            self.on_frame(frame)
+        except Exception as exc:  # the hook's failure must not stop the camera
+            self.errored.emit(f"{self.source.description}: frame {frame.seq} hook failed: "
+                              f"{type(exc).__name__}: {exc}")
+
     def _pause(self, seconds: float) -> None:
         self._stop.wait(seconds)
 
@@ -211,6 +223,8 @@ class CaptureWorker(QtCore.QObject):
                 img.flags.writeable = False  # shared across threads from here on
             frame = Frame(img, now, seq, desc)
             seq += 1
+            if self.on_frame is not None:
+                self._run_hook(frame)
             with self._lock:
                 self._latest = frame
             self.frames_published += 1
@@ -225,7 +239,8 @@ class CaptureWorker(QtCore.QObject):
 
 
 def start_capture(source: FrameSource | str, *, max_fps: float | None = None,
-                  reopen_max_s: float = 5.0) -> tuple[QtCore.QThread, CaptureWorker]:
+                  reopen_max_s: float = 5.0,
+                  on_frame=None) -> tuple[QtCore.QThread, CaptureWorker]:
     """Make a worker for ``source`` (a FrameSource or a ``camera.source`` spec), start it
     in a new QThread and return both; the caller connects to the worker's signals.
 
@@ -243,7 +258,7 @@ def start_capture(source: FrameSource | str, *, max_fps: float | None = None,
     src = source_for(source) if isinstance(source, str) else source
     thread = QtCore.QThread()
     thread.setObjectName(f"capture: {src.description}")
-    worker = CaptureWorker(src, max_fps=max_fps, reopen_max_s=reopen_max_s)
+    worker = CaptureWorker(src, max_fps=max_fps, reopen_max_s=reopen_max_s, on_frame=on_frame)
     worker.moveToThread(thread)
     thread.started.connect(worker.run)
     worker.finished.connect(thread.quit)

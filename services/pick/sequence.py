@@ -59,7 +59,9 @@ from services.pick.results import (
 from services.robot.safety import UnsafeTarget
 from services.settings import Settings
 from services.vision.refine import refine_detection
+from services.vision.results import Detection
 from services.vision.stereo import DegenerateGeometry, locate_binocular, triangulate
+from services.vision_worker import VisionResult
 
 __all__ = ["PickSequence", "PICK_STEPS", "MEASURE_STEPS", "DEFAULT_SETTLE_S"]
 
@@ -90,6 +92,19 @@ def _now_iso() -> str:
 def _rotation_error_deg(a: Pose, b: Pose) -> float:
     r = pose_to_matrix(a)[:3, :3].T @ pose_to_matrix(b)[:3, :3]
     return math.degrees(math.acos(float(np.clip((np.trace(r) - 1) / 2, -1.0, 1.0))))
+
+
+def _not_verified(result) -> str:
+    """Why a vision result may not be used by the pick ('' when it may): only a
+    VisionResult whose detections are all identification Detections."""
+    if not isinstance(result, VisionResult):
+        return (f"a {type(result).__name__} is not an identification result (a tracked "
+                f"position is never used to pick)")
+    bad = [type(d).__name__ for d in result.identification.detections
+           if not isinstance(d, Detection)]
+    if bad:
+        return f"it carries {bad[0]} entries, not identification detections"
+    return ""
 
 
 class PickSequence(QtCore.QObject):
@@ -424,8 +439,15 @@ class PickSequence(QtCore.QObject):
 
     @QtCore.Slot(object)
     def _on_vision(self, result) -> None:
-        if self._vision_wait is not None and self._running:
-            self._vision_wait(result)
+        if self._vision_wait is None or not self._running:
+            return
+        problem = _not_verified(result)
+        if problem:
+            # the pick and the 3-D position use fresh identifications only (SURF, colour,
+            # then ECC here), never a tracked position
+            self.log.emit("error", f"pick: vision result refused: {problem}")
+            return
+        self._vision_wait(result)
 
     def _refined(self, result, det):
         """The detection with its centre refined by ECC alignment (services.vision.refine).

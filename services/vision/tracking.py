@@ -188,7 +188,7 @@ class Tracker:
                  levels: int = 3,
                  fb_max_px: float = 1.0, max_residual: float = 14.0, ransac_px: float = 2.0,
                  agree_px: float = 8.0, max_misses: int = 2, history: int = 40,
-                 verified_max_age_s: float = 0.5) -> None:
+                 verified_max_age_s: float = 1.0) -> None:
         if int(min_inliers) < 4:
             raise ValueError(f"min_inliers must be >= 4 (a homography), got {min_inliers!r}")
         for name, v in (("fb_max_px", fb_max_px), ("max_residual", max_residual),

@@ -136,9 +136,16 @@ def test_teach_by_dragging_then_the_yellow_clip_is_identified_and_the_white_is_n
     assert near_white and not any(x.accepted for x in near_white), \
         "the white clip matches the print but is rejected for its colour"
     assert near_white[0].reason.value == "wrong colour"
-    # the overlays show it: a green outline with its label, a red one for the white clip
-    assert any(x.accepted for x in vision.outlines.shown)
-    assert any("yellow clip ✓" in lb.toPlainText() for lb in vision.outlines.labels
+    # the overlays show it: a red outline for the white clip; the accepted yellow clip is
+    # tracked on every frame, a green outline with its label, near the true centre
+    assert any(not x.accepted for x in vision.outlines.shown)
+    assert not any(x.accepted for x in vision.outlines.shown)
+    qtbot.waitUntil(lambda: any(t.model_name == "yellow clip" for t in vision.tracks.shown),
+                    timeout=3000)
+    (track,) = vision.tracks.shown
+    assert np.hypot(*(track.centre - yellow_px)) < CENTRE_TOL_PX, (track.centre, yellow_px)
+    head = "yellow clip ✓ verified" if track.verified else "yellow clip ↝ tracked"
+    assert any(lb.toPlainText().startswith(head) for lb in vision.tracks.labels
                if lb.isVisible())
 
     # The model as read back from disk identifies the same frame the same way.

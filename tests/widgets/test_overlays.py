@@ -173,3 +173,42 @@ def test_label_text_names_the_scores_and_the_reason():
     assert f"colour {acc.colour_score:.0f}" in text and f"{acc.angle_deg:.1f}°" in text
     rej = next(d for d in r.identification.rejected if d.reason.value == "wrong colour")
     assert "✗ wrong colour" in detection_label(rej)
+
+
+def test_tracked_and_verified_outlines_look_different_and_the_readout_follows(qtbot):
+    from PySide6 import QtCore
+
+    from services.vision.tracking import TrackedDetection, TrackedFrame
+    from widgets.overlays import TrackOverlay
+    from widgets.xyz_readout import XyzReadout
+
+    pane = CameraPane()
+    qtbot.addWidget(pane)
+    overlay = TrackOverlay(pane.view_box)
+    corners = np.array([[100.0, 100], [160, 100], [160, 130], [100, 130]])
+
+    def track(i, state, dx):
+        return TrackedDetection(f"m{i}", i, state, 5, corners + (dx, 0),
+                                np.array([130.0 + dx, 115.0]), 12.5, np.eye(3), 33, 2, 0.9)
+
+    tf = TrackedFrame(5, 1.0, (track(1, "verified", 0), track(2, "tracked", 200)))
+    overlay.update(tf)
+    solid, dashed = overlay.verified_item, overlay.tracked_item
+    assert solid.opts["pen"].style() == QtCore.Qt.PenStyle.SolidLine
+    assert dashed.opts["pen"].style() == QtCore.Qt.PenStyle.DashLine
+    assert solid.opts["pen"].color() != dashed.opts["pen"].color()
+    xs, _ = solid.getData()
+    assert np.nanmin(xs) == 100.5 and np.nanmax(xs) < 300   # only the verified one
+    xd, _ = dashed.getData()
+    assert np.nanmin(xd) == 300.5
+    texts = [lab.textItem.toPlainText() for lab in overlay.labels[:2]]
+    assert texts[0].startswith("m1 ✓ verified 100 ms ago") and "↝ tracked" in texts[1]
+    assert not overlay.labels[2].isVisible()
+    readout = XyzReadout()
+    qtbot.addWidget(readout)
+    readout.show_image_positions(tf)
+    assert readout.image_positions.text().splitlines() == [
+        "image: m1 (130.0, 115.0) px · 12.5° · verified",
+        "image: m2 (330.0, 115.0) px · 12.5° · tracked"]
+    readout.show_image_positions(TrackedFrame(6, 1.04, ()))
+    assert readout.image_positions.text() == "image: no object tracked"
