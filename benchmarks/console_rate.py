@@ -24,6 +24,9 @@ runs ``--seconds`` with the arm still at home, then as long with the arm jogging
 * CPU % of the GUI process (pane, capture, tracking), of the vision process and of the
   simulator (utime + stime from /proc over the phase; 100 % = one core), and the
   vision process's CPU ms per result;
+* in-proc ms: after the phase, up to 12 of the frames identified in it identified
+  again in this process, single-threaded, with the same models, CPU time per frame as
+  ``benchmarks/identify.py`` measures it, and the ratio of the two;
 * load average.
 
 With tracking, a last jogging phase with 5 models reads the sim's stream a second time
@@ -106,6 +109,32 @@ class _StreamReader(threading.Thread):
                 self.parts.append((jpeg, flange))
 
 
+def _in_process_cpu_ms(vis, images) -> float:
+    """Median CPU time (this thread) of ``Identifier.identify`` on ``images`` with the
+    console's models, as benchmarks/identify.py measures it (run after the phase)."""
+    import cv2
+    import numpy as np
+    from threadpoolctl import threadpool_limits
+
+    from services.vision.identify import Identifier
+
+    if not images:
+        return float("nan")
+    idf = Identifier(vis.worker.models(), detector=vis.detector)
+    cpu, threads = [], cv2.getNumThreads()
+    cv2.setNumThreads(1)   # single-threaded, as identify.py (an older tree has no policy)
+    try:
+        with threadpool_limits(limits=1, user_api="blas"):
+            idf.identify(images[0])
+            for img in images:
+                c0 = time.thread_time()
+                idf.identify(img)
+                cpu.append((time.thread_time() - c0) * 1e3)
+    finally:
+        cv2.setNumThreads(threads)
+    return float(np.median(cpu))
+
+
 def _signature(image):
     import cv2
     import numpy as np
@@ -169,7 +198,7 @@ def main(argv=None) -> int:
               f"tracking {'on' if tracking else 'absent'}")
         print(f"{'phase':<17} {'sim fps':>7} {'pane fps':>8} {'vision Hz':>9} "
               f"{'overlay Hz':>10} {'lag med/p95 ms':>15} {'CPU % GUI/vision/sim':>21} "
-              f"{'ms CPU/result':>13} {'load avg':>8}")
+              f"{'ms CPU/result':>13} {'in-proc ms':>10} {'ratio':>6} {'load avg':>8}")
 
         drawn: list[tuple[float, float, int]] = []   # (frame timestamp, drawn at, objects)
         shown: list[tuple] = []                       # (frame, {model: centre}) when sampling
@@ -187,7 +216,13 @@ def main(argv=None) -> int:
             vis.worker.identified.connect(lambda r: drawn.append(
                 (r.frame.timestamp, time.monotonic(), len(r.identification.accepted))))
         elapsed: list[float] = []
-        vis.worker.identified.connect(lambda r: elapsed.append(r.elapsed_ms))
+        frames_seen: list = []   # frames identified in the phase, for the in-process figure
+
+        def on_result(r) -> None:
+            elapsed.append(r.elapsed_ms)
+            if len(frames_seen) < 12:
+                frames_seen.append(r.frame.image)
+        vis.worker.identified.connect(on_result)
 
         jog = {"on": False, "sign": 1.0}
 
@@ -221,6 +256,7 @@ def main(argv=None) -> int:
             c0 = (_cpu_s(os.getpid()), _cpu_s(vpid) if vpid else float("nan"), _cpu_s(sim.pid))
             drawn.clear()
             elapsed.clear()
+            frames_seen.clear()
             t0 = time.monotonic()
             spin(args.seconds)
             dt = time.monotonic() - t0
@@ -233,10 +269,11 @@ def main(argv=None) -> int:
             per_result = 1e3 * (c1[1] - c0[1]) / results if results else float("nan")
             lag = (f"{statistics.median(lags):6.1f} / {np.percentile(lags, 95):5.1f}"
                    if lags else "     – /    –")
+            bench = _in_process_cpu_ms(vis, frames_seen)
             print(f"{name:<17} {(s1 - s0) / dt:7.1f} {(console.pane.frames_shown - f0) / dt:8.1f} "
                   f"{results / dt:9.1f} {len(with_objects) / dt:10.1f} {lag:>15} "
                   f"{cpu[0]:7.0f}/{cpu[1]:6.0f}/{cpu[2]:6.0f} {per_result:13.1f} "
-                  f"{os.getloadavg()[0]:8.2f}")
+                  f"{bench:10.1f} {per_result / bench:6.2f} {os.getloadavg()[0]:8.2f}")
 
         counts = [int(c) for c in args.models.split(",")]
         for count in counts:
