@@ -91,7 +91,58 @@ class KeypointOverlay:
         self.item.setVisible(on)
 
 
-class DetectionOverlay:
+class _Outlines:
+    """Outline curves, one per pen, and a pool of labels: made once, updated in place."""
+
+    def __init__(self, view_box: pg.ViewBox, pens, *, z: int, max_labels: int,
+                 cross_px: float) -> None:
+        self.cross_px = float(cross_px)
+        self.curves = [pg.PlotCurveItem(pen=pen, connect="finite") for pen in pens]
+        for item in self.curves:
+            item.setZValue(z)
+            view_box.addItem(item, ignoreBounds=True)
+        self.labels: list[pg.TextItem] = []
+        for _ in range(int(max_labels)):
+            label = pg.TextItem("", anchor=(0.0, 1.0), fill=pg.mkBrush(0, 0, 0, 160))
+            label.setZValue(z + 1)
+            label.hide()
+            view_box.addItem(label, ignoreBounds=True)
+            self.labels.append(label)
+        self.shown: list | tuple = []
+
+    def _draw(self, groups, labelled) -> None:
+        """``groups``: the things each curve outlines; ``labelled``: (text, colour,
+        corners) of each label, in order."""
+        for item, group in zip(self.curves, groups, strict=True):
+            xy = (np.vstack([outline_shape(d, self.cross_px) for d in group]) if group
+                  else np.zeros((0, 2)))
+            item.setData(x=xy[:, 0], y=xy[:, 1], connect="finite")
+        for i, label in enumerate(self.labels):
+            if i < len(labelled):
+                text, colour, corners = labelled[i]
+                top = np.asarray(corners, dtype=float)
+                label.setText(text, color=colour)
+                label.setPos(top[:, 0].min() + 0.5, top[:, 1].min() + 0.5)
+                label.show()
+            else:
+                label.hide()
+
+    def clear(self) -> None:
+        for item in self.curves:
+            item.setData(x=np.zeros(0), y=np.zeros(0))
+        for label in self.labels:
+            label.hide()
+        self.shown = type(self.shown)()
+
+    def set_visible(self, on: bool) -> None:
+        for item in (*self.curves, *self.labels):
+            item.setVisible(on)
+        if on:
+            for label in self.labels[len(self.shown):]:
+                label.hide()
+
+
+class DetectionOverlay(_Outlines):
     """Outlines, centre crosses, x-axis ticks and score labels (the paper's Fig. 7).
 
     Parameters
@@ -105,19 +156,9 @@ class DetectionOverlay:
 
     def __init__(self, view_box: pg.ViewBox, *, max_labels: int = 8,
                  cross_px: float = 8.0) -> None:
-        self.cross_px = float(cross_px)
-        self.accepted_item = pg.PlotCurveItem(pen=pg.mkPen(*_GREEN, width=2.5), connect="finite")
-        self.rejected_item = pg.PlotCurveItem(pen=pg.mkPen(*_RED, width=2), connect="finite")
-        self.labels: list[pg.TextItem] = []
-        for item in (self.accepted_item, self.rejected_item):
-            item.setZValue(30)
-            view_box.addItem(item, ignoreBounds=True)
-        for _ in range(int(max_labels)):
-            label = pg.TextItem("", anchor=(0.0, 1.0), fill=pg.mkBrush(0, 0, 0, 160))
-            label.setZValue(31)
-            label.hide()
-            view_box.addItem(label, ignoreBounds=True)
-            self.labels.append(label)
+        super().__init__(view_box, (pg.mkPen(*_GREEN, width=2.5), pg.mkPen(*_RED, width=2)),
+                         z=30, max_labels=max_labels, cross_px=cross_px)
+        self.accepted_item, self.rejected_item = self.curves
         self.shown: list[Detection] = []
 
     def _drawable(self, d: Detection, shape) -> bool:
@@ -128,44 +169,16 @@ class DetectionOverlay:
         # A wild homography (rejected as implausible) can throw corners far away.
         return bool(np.all(np.isfinite(c)) and np.all(c > (-w, -h)) and np.all(c < (2 * w, 2 * h)))
 
-    def _shape_of(self, d) -> np.ndarray:
-        return outline_shape(d, self.cross_px)
-
     def update(self, ident: Identification, *, accepted: bool = True) -> None:
         """Draw the frame's candidates; ``accepted=False`` leaves the accepted ones to a
         :class:`TrackOverlay`, which draws them at camera rate."""
         dets = [d for d in ident.detections if self._drawable(d, ident.frame_shape)
                 and (accepted or not d.accepted)]
         dets.sort(key=lambda d: (not d.accepted, -d.inliers))
-        for item, group in ((self.accepted_item, [d for d in dets if d.accepted]),
-                            (self.rejected_item, [d for d in dets if not d.accepted])):
-            xy = np.vstack([self._shape_of(d) for d in group]) if group else np.zeros((0, 2))
-            item.setData(x=xy[:, 0], y=xy[:, 1], connect="finite")
-        for i, label in enumerate(self.labels):
-            if i < len(dets):
-                d = dets[i]
-                top = np.asarray(d.corners, dtype=float)
-                x, y = top[:, 0].min() + 0.5, top[:, 1].min() + 0.5
-                label.setText(detection_label(d), color=_GREEN if d.accepted else _RED)
-                label.setPos(x, y)
-                label.show()
-            else:
-                label.hide()
+        self._draw(([d for d in dets if d.accepted], [d for d in dets if not d.accepted]),
+                    [(detection_label(d), _GREEN if d.accepted else _RED, d.corners)
+                     for d in dets])
         self.shown = dets
-
-    def clear(self) -> None:
-        for item in (self.accepted_item, self.rejected_item):
-            item.setData(x=np.zeros(0), y=np.zeros(0))
-        for label in self.labels:
-            label.hide()
-        self.shown = []
-
-    def set_visible(self, on: bool) -> None:
-        for item in (self.accepted_item, self.rejected_item, *self.labels):
-            item.setVisible(on)
-        if on:
-            for label in self.labels[len(self.shown):]:
-                label.hide()
 
 
 def outline_shape(d, cross_px: float) -> np.ndarray:
@@ -189,7 +202,7 @@ def track_label(t, now: float) -> str:
     return f"{head} {age_ms:.0f} ms ago\n{t.inliers} flow points · {t.angle_deg:.1f}°"
 
 
-class TrackOverlay:
+class TrackOverlay(_Outlines):
     """Tracked objects on every frame: verified solid green, tracked dashed amber.
 
     Parameters
@@ -201,61 +214,22 @@ class TrackOverlay:
 
     def __init__(self, view_box: pg.ViewBox, *, max_labels: int = 8,
                  cross_px: float = 8.0) -> None:
-        self.cross_px = float(cross_px)
-        self.verified_item = pg.PlotCurveItem(pen=pg.mkPen(*_GREEN, width=2.5),
-                                              connect="finite")
         dashed = pg.mkPen(*_AMBER, width=2.5)
         dashed.setStyle(QtCore.Qt.PenStyle.DashLine)
-        self.tracked_item = pg.PlotCurveItem(pen=dashed, connect="finite")
-        for item in (self.verified_item, self.tracked_item):
-            item.setZValue(32)
-            view_box.addItem(item, ignoreBounds=True)
-        self.labels: list[pg.TextItem] = []
-        for _ in range(int(max_labels)):
-            label = pg.TextItem("", anchor=(0.0, 1.0), fill=pg.mkBrush(0, 0, 0, 160))
-            label.setZValue(33)
-            label.hide()
-            view_box.addItem(label, ignoreBounds=True)
-            self.labels.append(label)
+        super().__init__(view_box, (pg.mkPen(*_GREEN, width=2.5), dashed), z=32,
+                         max_labels=max_labels, cross_px=cross_px)
+        self.verified_item, self.tracked_item = self.curves
         self.shown: tuple = ()
         self.seq: int | None = None
-        self.updates = 0
 
     def update(self, tracked) -> None:
         """Show a ``TrackedFrame`` (its ``tracks``, ``seq``, ``timestamp``)."""
         tracks = tuple(tracked.tracks)
-        for item, group in ((self.verified_item, [t for t in tracks if t.verified]),
-                            (self.tracked_item, [t for t in tracks if not t.verified])):
-            xy = (np.vstack([outline_shape(t, self.cross_px) for t in group]) if group
-                  else np.zeros((0, 2)))
-            item.setData(x=xy[:, 0], y=xy[:, 1], connect="finite")
-        for i, label in enumerate(self.labels):
-            if i < len(tracks):
-                t = tracks[i]
-                label.setText(track_label(t, tracked.timestamp),
-                              color=_GREEN if t.verified else _AMBER)
-                label.setPos(float(t.corners[:, 0].min()) + 0.5,
-                             float(t.corners[:, 1].min()) + 0.5)
-                label.show()
-            else:
-                label.hide()
+        self._draw(([t for t in tracks if t.verified], [t for t in tracks if not t.verified]),
+                   [(track_label(t, tracked.timestamp), _GREEN if t.verified else _AMBER,
+                     t.corners) for t in tracks])
         self.shown = tracks
         self.seq = tracked.seq
-        self.updates += 1
-
-    def clear(self) -> None:
-        for item in (self.verified_item, self.tracked_item):
-            item.setData(x=np.zeros(0), y=np.zeros(0))
-        for label in self.labels:
-            label.hide()
-        self.shown = ()
-
-    def set_visible(self, on: bool) -> None:
-        for item in (self.verified_item, self.tracked_item, *self.labels):
-            item.setVisible(on)
-        if on:
-            for label in self.labels[len(self.shown):]:
-                label.hide()
 
 
 class HeatMapOverlay:
