@@ -6,8 +6,11 @@ other jobs): ``Surf.detectAndCompute`` takes 37-55 ms of CPU for about the same 
 time with one BLAS thread, and 139-190 ms of CPU (199-419 ms wall) with OpenBLAS's
 default of one thread per core, which spin-wait between the small products; OpenCV's
 own threads buy a few per cent of wall time for much more CPU. On two cores that CPU is
-taken from the GUI and the simulator, so every process of the product runs with one
-BLAS thread and one OpenCV thread:
+taken from the GUI and the simulator. For the simulator's render + JPEG encode (2.0-2.2
+ms CPU a frame) and the console's tracking step (flow both ways and a homography, 200
+points: 9.7-10.7 ms CPU), one or two OpenCV or BLAS threads measured the same within
+noise (load average 35 from other jobs), so extra threads would only oversubscribe the
+cores. Every process of the product runs with one BLAS thread and one OpenCV thread:
 
 =========== ====== ======= ==================================================
 role         BLAS  OpenCV  why
