@@ -139,7 +139,7 @@ class Console(QtCore.QObject):
         self.pane.set_source(ep.camera if len(ep.camera) < 48 else "…" + ep.camera[-46:])
         try:
             thread, worker = start_capture(ep.camera, max_fps=self.settings.camera.max_fps,
-                                           on_frame=self.vision.tracker.step)
+                                           on_frame=self.vision.track_frame)
         except Exception as exc:  # a camera that does not open: say so, stay up
             self._camera_error(str(exc))
         else:

@@ -98,8 +98,10 @@ class VisionController(QtCore.QObject):
         self.keypoints = KeypointOverlay(pane.view_box)
         self.outlines = DetectionOverlay(pane.view_box)
         self.tracks = TrackOverlay(pane.view_box)
-        # the capture thread steps it (Console.start hands tracker.step to the worker)
+        # the capture thread steps it (Console.start hands track_frame to the worker)
         self.tracker = Tracker()
+        self._track_error = ""     # set in the capture thread, reported in this one
+        self._track_error_said = ""
         #: (frame timestamp, time its overlay was drawn), monotonic s, newest last
         self.overlay_log: collections.deque = collections.deque(maxlen=2000)
         self.heat_map = HeatMapOverlay(pane.view_box)
@@ -237,10 +239,28 @@ class VisionController(QtCore.QObject):
                                 f"{result.elapsed_ms:.0f} ms")
         self.detections.emit(result)
 
+    def track_frame(self, frame) -> None:
+        """Step the tracker on a captured frame (the capture thread's hook). A failure
+        is kept for the log (said once) instead of reaching the camera's error path."""
+        try:
+            self.tracker.step(frame)
+        except Exception as exc:
+            self._track_error = f"{type(exc).__name__}: {exc}"
+            self.tracker.clear()
+        else:
+            self._track_error = ""
+
     @QtCore.Slot(object)
     def _on_frame_shown(self, frame) -> None:
         if self._shut:
             return
+        err = self._track_error
+        if err != self._track_error_said:
+            self._track_error_said = err
+            if err:
+                self.console.log_pane.append("error", f"tracking stopped on frame "
+                                             f"{frame.seq}: {err}; overlays wait for the "
+                                             f"next identification")
         tracked = self.tracker.state(frame.seq)
         if tracked is None:
             return

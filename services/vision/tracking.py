@@ -261,6 +261,11 @@ class Tracker:
             self._grays.popitem(last=False)
         prev = self._prev
         self._prev = (seq, gray)
+        if prev is not None and prev[1].shape != gray.shape:   # another camera or size
+            ended += [TrackEnd(t.model_name, t.id, seq, "the image size changed")
+                      for t in self._tracks]
+            self._tracks, prev = [], None
+            self._grays = collections.OrderedDict([(seq, gray)])
         if prev is not None and self._tracks:
             # one flow call for every track's points: the pyramids are built once
             pts, ok = self._flow(prev[1], gray, np.vstack([t.pts for t in self._tracks]))
@@ -369,6 +374,8 @@ class Tracker:
         if gray0 is None and n != seq:
             img = frame.image
             gray0 = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+        if n != seq and gray0.shape != gray.shape:
+            return []   # identified on an image of another size: nothing to follow
         gray1 = None if n == seq else gray
         accepted = [d for d in ident.detections if d.accepted and d.centre is not None
                     and d.homography is not None]

@@ -144,6 +144,19 @@ def test_a_track_that_leaves_the_image_ends(taught):
     assert "left the image" in end.reason or "few flow inliers" in end.reason
 
 
+def test_a_new_image_size_ends_the_tracks_instead_of_failing(taught):
+    world, renderer, model, idf = taught
+    tracker = Tracker()
+    f0 = _frame(renderer.render(world, home_camera_pose()), 0)
+    tracker.verify(_result(f0, idf.identify(f0.image), model))
+    tracker.step(f0)
+    small = _frame(np.ascontiguousarray(f0.image[::2, ::2]), 1)
+    tracker.verify(_result(f0, idf.identify(f0.image), model))   # late, of the old size
+    state = tracker.step(small)
+    assert state.tracks == () and state.ended[0].reason == "the image size changed"
+    assert tracker.step(_frame(small.image, 2)).tracks == ()
+
+
 def test_bad_settings_are_named():
     with pytest.raises(ValueError, match="min_inliers must be >= 4"):
         Tracker(min_inliers=3)
