@@ -53,6 +53,15 @@ def _truth(world, t_cam):
     return np.array(project_point(default_intrinsics(), t_cam, (o.x, o.y, o.height_mm)))
 
 
+def _tracking(world, renderer, model, idf, **options):
+    """A tracker with one track, started from an identification of the home frame."""
+    tracker = Tracker(**options)
+    f0 = _frame(renderer.render(world, home_camera_pose()), 0)
+    tracker.verify(_result(f0, idf.identify(f0.image), model))
+    assert len(tracker.step(f0).tracks) == 1
+    return tracker, f0
+
+
 def test_a_track_follows_the_moving_camera_between_late_identifications(taught):
     world, renderer, model, idf = taught
     tracker = Tracker()
@@ -84,10 +93,7 @@ def test_a_track_follows_the_moving_camera_between_late_identifications(taught):
 def test_a_covered_object_ends_its_track(taught):
     world, renderer, model, idf = taught
     world = world.copy()
-    tracker = Tracker()
-    f0 = _frame(renderer.render(world, home_camera_pose()), 0)
-    tracker.verify(_result(f0, idf.identify(f0.image), model))
-    assert len(tracker.step(f0).tracks) == 1
+    tracker, f0 = _tracking(world, renderer, model, idf)
     box = next(o for o in World.random(7).objects if o.name == "blue_box")
     world.objects.append(box)
     world.place("blue_box", *CLIP_XY, 0.0)   # the taller box stands over the clip
@@ -99,11 +105,8 @@ def test_a_covered_object_ends_its_track(taught):
 
 def test_a_disagreeing_or_missing_re_detection_ends_the_track(taught):
     world, renderer, model, idf = taught
-    tracker = Tracker(max_misses=2)
-    f0 = _frame(renderer.render(world, home_camera_pose()), 0)
+    tracker, f0 = _tracking(world, renderer, model, idf, max_misses=2)
     ident = idf.identify(f0.image)
-    tracker.verify(_result(f0, ident, model))
-    tracker.step(f0)
     # an identification that does not accept the model: first tracked, then ended
     empty = SimpleNamespace(detections=())
     for k, expect in ((1, TRACKED), (2, None)):
@@ -130,10 +133,7 @@ def test_a_disagreeing_or_missing_re_detection_ends_the_track(taught):
 
 def test_a_track_that_leaves_the_image_ends(taught):
     world, renderer, model, idf = taught
-    tracker = Tracker()
-    f0 = _frame(renderer.render(world, home_camera_pose()), 0)
-    tracker.verify(_result(f0, idf.identify(f0.image), model))
-    tracker.step(f0)
+    tracker, f0 = _tracking(world, renderer, model, idf)
     ends = []
     for k in range(1, 40):   # the arm moves away along base +y: the clip leaves at the right
         t_cam = camera_pose(Pose(450, 6.0 * k, 400, 180, 0, 0))
@@ -146,10 +146,7 @@ def test_a_track_that_leaves_the_image_ends(taught):
 
 def test_a_new_image_size_ends_the_tracks_instead_of_failing(taught):
     world, renderer, model, idf = taught
-    tracker = Tracker()
-    f0 = _frame(renderer.render(world, home_camera_pose()), 0)
-    tracker.verify(_result(f0, idf.identify(f0.image), model))
-    tracker.step(f0)
+    tracker, f0 = _tracking(world, renderer, model, idf)
     small = _frame(np.ascontiguousarray(f0.image[::2, ::2]), 1)
     tracker.verify(_result(f0, idf.identify(f0.image), model))   # late, of the old size
     state = tracker.step(small)
