@@ -10,9 +10,9 @@
         --stages--> [plan: probe/lift/orbit, ring about the board] --> calibrateHandEye
     [Save] --> OpenCV YAML (services.paths) --> [PickController.calibration] (reloaded)
 
-The plans (``app.calibration_plan``) and their run on the robot (``app.calibration_run``)
-are in their own modules; this one builds them, the two job threads and the wizard, and
-connects them. Every pose goes through ``console.robot`` at the settings' speed; Cancel
+The plans (``services.calibration.plan``) and their run on the robot
+(``services.calibration.run``) are in their own modules; this one builds them, the two
+job threads and the wizard, and connects them. Every pose goes through ``console.robot`` at the settings' speed; Cancel
 (or the console's STOP) stops the robot at once.
 """
 
@@ -24,9 +24,10 @@ import time
 import numpy as np
 from PySide6 import QtCore, QtGui
 
-from app.calibration_plan import CameraViewsPlan, HandEyePlan
-from app.calibration_run import JobThread, ViewPlanRun, same_view
 from services import paths
+from services.calibration.coverage import board_outline, coverage_hint, repeated_view
+from services.calibration.plan import CameraViewsPlan, HandEyePlan
+from services.calibration.run import JobThread, ViewPlanRun, same_view
 from services.geometry import CameraIntrinsics
 from services.pick.cell_calibration import CalibrationMissing, load_cell_calibration
 from services.vision.calibration import (
@@ -43,42 +44,10 @@ from services.vision.calibration import (
 )
 from widgets.calibration_wizard import CalibrationWizard
 
-__all__ = ["CalibrationController", "attach_calibration", "coverage_hint"]
+__all__ = ["CalibrationController", "attach_calibration"]
 
 _DUPLICATE_PX = 8.0  # a view whose corners moved less than this on average is a repeat
 _STEADY_PX = 1.0  # a preview this close (RMS) to the one before is held still
-
-
-# ------------------------------------------------------------------------ controller
-
-def _outline(corners: np.ndarray, board: BoardSpec) -> np.ndarray:
-    g = np.asarray(corners, dtype=float).reshape(board.rows, board.cols, 2)
-    return np.array([g[0, 0], g[0, -1], g[-1, -1], g[-1, 0]])
-
-
-_CORNER_CELLS = {"top left": (0, 0), "top right": (0, -1), "bottom left": (-1, 0),
-                 "bottom right": (-1, -1)}
-
-
-def coverage_hint(corner_sets: list[np.ndarray], image_size: tuple[int, int] | None, *,
-                  cells: int = 6) -> str:
-    """How much of the image the captured corners cover (a ``cells`` x ``cells`` grid),
-    and which of the image's corners none reached yet (where distortion is strongest)."""
-    if not corner_sets or image_size is None:
-        return "No views yet: show the board in the middle first, then near the edges " \
-               "and corners of the image, tilted different ways."
-    w, h = image_size
-    hit = np.zeros((cells, cells), dtype=bool)
-    for c in corner_sets:
-        c = np.asarray(c, dtype=float)
-        i = np.clip((c[:, 1] * cells // h).astype(int), 0, cells - 1)
-        j = np.clip((c[:, 0] * cells // w).astype(int), 0, cells - 1)
-        hit[i, j] = True
-    missing = [name for name, ij in _CORNER_CELLS.items() if not hit[ij]]
-    text = f"Corners cover {100 * hit.mean():.0f} % of the image"
-    return text + (f"; none yet near the {', '.join(missing)} corner"
-                   f"{'s' if len(missing) > 1 else ''}." if missing else ".") + \
-        " Tilt the board (or the camera) differently between views."
 
 
 class CalibrationController(QtCore.QObject):
@@ -250,7 +219,7 @@ class CalibrationController(QtCore.QObject):
     def _update_views(self) -> None:
         if self.wizard is None:
             return
-        outlines = [_outline(c, self.board) for c in self._corners]
+        outlines = [board_outline(c, self.board) for c in self._corners]
         self.wizard.camera_page.set_views(len(self._corners), outlines,
                                           coverage_hint(self._corners, self._size))
 
@@ -259,11 +228,11 @@ class CalibrationController(QtCore.QObject):
         if self._size is not None and size != self._size:
             return (f"the view is {size[0]} x {size[1]} px, the views so far are "
                     f"{self._size[0]} x {self._size[1]} px")
-        for k, c in enumerate(self._corners):
-            shift = float(np.mean(np.linalg.norm(np.asarray(c) - corners, axis=1)))
-            if shift < _DUPLICATE_PX:
-                return (f"this view is nearly view {k + 1} again (corners moved {shift:.1f} px "
-                        "on average); move the board or the camera first")
+        repeat = repeated_view(corners, self._corners, tol_px=_DUPLICATE_PX)
+        if repeat is not None:
+            k, shift = repeat
+            return (f"this view is nearly view {k + 1} again (corners moved {shift:.1f} px "
+                    "on average); move the board or the camera first")
         self._corners.append(np.array(corners, dtype=np.float32))
         self._size = size
         self._update_views()

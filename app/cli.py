@@ -17,8 +17,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("services.sim.cli", "run the simulated cell (robot TCP, gripper pty, camera stream)"),
     "teach": ("app.headless_vision", "teach a model from an image and a box"),
     "identify": ("app.headless_vision", "identify taught models in an image"),
-    "accuracy": ("app.accuracy", "the paper's 3-D accuracy experiment on the simulated cell"),
-    "calibrate": ("app.calibrate", "camera and hand-eye calibration on the simulated cell"),
+    "accuracy": ("app.headless_accuracy", "the paper's 3-D accuracy experiment on the simulated cell"),
+    "calibrate": ("app.headless_calibrate", "camera and hand-eye calibration on the simulated cell"),
     "pick": ("app.headless_pick", "one pick-and-place cycle, headless"),
     "screenshot": ("app.console", "start the console, grab its window to a PNG, and exit"),
 }

@@ -1,11 +1,17 @@
 """The one place that wires: settings, the simulated cell, links, workers and widgets.
 
+    [robot link of robot.kind (TCP)], [gripper link of gripper.kind (serial)]
+        --log, protocol_error, disconnected--> [LogPane];  --state--> [indicators, JogPanel]
+        robot --pose--> [JogPanel];  gripper --status--> [JogPanel]
+    [JogPanel] --jog/home--> [robot link];  --open/close--> [gripper link]
+    [JogPanel STOP] --> robot.stop, gripper.stop_fingers
     [Camera source] --Frame--> [CaptureWorker (QThread)] --frame_ready, latest()--> [CameraPane]
-    [JogPanel] --jog/home--> [robot link of robot.kind (TCP)] --pose--> [JogPanel]
-    [JogPanel] --open/close--> [gripper link of gripper.kind (serial)] --status--> [JogPanel]
-    every link / worker --log, errored--> [LogPane]
+    [teaching and identification]  app.vision_wiring.attach_vision
+    [pick sequence]                app.pick_wiring.attach_pick
+    [calibration wizard]           app.calibration_wiring.attach_calibration
 
-Nothing outside ``app`` constructs a device.
+The sections of :class:`Console` follow this order (the camera is started by
+:meth:`Console.start`). Nothing outside ``app`` constructs a device.
 """
 
 from __future__ import annotations
@@ -15,8 +21,15 @@ from dataclasses import dataclass
 
 from PySide6 import QtCore
 
+from app.calibration_wiring import attach_calibration
+from app.pick_wiring import attach_pick
+from app.vision_wiring import attach_vision
+from services.camera.worker import start_capture, stop_capture
 from services.geometry import Pose
-from services.settings import Settings
+from services.links import make_gripper_link, make_robot_link
+from services.settings import SIM_GRIPPER_KIND, SIM_ROBOT_KIND, Settings
+from services.sim.process import SimProcess
+from widgets.main_window import MainWindow
 
 log = logging.getLogger("gripsight")
 
@@ -52,9 +65,6 @@ def resolve_endpoints(settings: Settings, sim=None) -> Endpoints:
 
 def start_sim(settings: Settings, **kw):
     """The simulated cell with the device kinds the settings name (``SimProcess.start``)."""
-    from services.settings import SIM_GRIPPER_KIND, SIM_ROBOT_KIND
-    from services.sim.process import SimProcess
-
     return SimProcess.start(seed=kw.pop("seed", settings.sim.seed), fps=settings.sim.fps,
                             robot=SIM_ROBOT_KIND[settings.robot.kind],
                             gripper=SIM_GRIPPER_KIND[settings.gripper.kind], **kw)
@@ -72,10 +82,6 @@ class Console(QtCore.QObject):
     def __init__(self, settings: Settings, endpoints: Endpoints, *, sim=None,
                  settings_problems: list[str] = (), parent: QtCore.QObject | None = None):
         super().__init__(parent)
-        from services.camera.worker import start_capture, stop_capture  # noqa: F401
-        from services.links import make_gripper_link, make_robot_link
-        from widgets.main_window import MainWindow
-
         self.settings = settings
         self.endpoints = endpoints
         self.sim = sim
@@ -111,22 +117,23 @@ class Console(QtCore.QObject):
         self.jog.close_requested.connect(self.close_gripper)
         self.jog.stop_requested.connect(self.emergency_stop)
 
-        # [camera] capture worker thread; each published frame's signal (queued into this
-        # thread) makes the view pull the newest frame. A timer that polled at twice the
-        # camera rate missed one frame of every pair a busy stream delivers together.
+        # [camera] capture worker thread (started by start()); each published frame's signal
+        # (queued into this thread) makes the view pull the newest frame. A timer that polled
+        # at twice the camera rate missed one frame of every pair a busy stream delivers
+        # together.
         self._capture = None
 
         self.window.closing.connect(self.shutdown)
         for p in settings_problems:
             self.log_pane.append("warning", p)
-        from app.vision_wiring import attach_vision; self.vision = attach_vision(self)  # noqa: E702, I001
-        from app.pick_wiring import attach_pick; self.pick = attach_pick(self)  # noqa: E702, I001
-        from app.calibration_wiring import attach_calibration; self.calibration = attach_calibration(self)  # noqa: E702, I001, E501
+
+        # [teaching and identification], [pick sequence], [calibration wizard]
+        self.vision = attach_vision(self)
+        self.pick = attach_pick(self)
+        self.calibration = attach_calibration(self)
 
     # --- start and stop -----------------------------------------------------------------
     def start(self) -> None:
-        from services.camera.worker import start_capture
-
         ep = self.endpoints
         if self.sim is not None:
             self.log_pane.append("info", f"simulated cell running (pid {self.sim.pid}); "
@@ -158,8 +165,6 @@ class Console(QtCore.QObject):
         if self._shut:
             return
         self._shut = True
-        from services.camera.worker import stop_capture
-
         if self._capture is not None:
             self._capture[1].frame_ready.disconnect(self._pull_frame)
         self.calibration.shutdown()

@@ -75,10 +75,10 @@ class HeadlessCell:
     def __init__(self, settings, sim, calibration, models, *, log=None) -> None:
         from PySide6 import QtCore
 
-        from app.vision_wiring import detector_from_settings
         from services.camera.worker import start_capture
         from services.links import make_gripper_link, make_robot_link
         from services.pick.sequence import PickSequence
+        from services.vision.features import DetectorSettings
         from services.vision_worker import start_vision
 
         self.app = QtCore.QCoreApplication.instance() or QtCore.QCoreApplication(sys.argv[:1])
@@ -92,7 +92,7 @@ class HeadlessCell:
         self.capture = start_capture(sim.camera_url, max_fps=settings.camera.max_fps)
         self.capture[1].errored.connect(self._on_camera_error)
         self.vision = start_vision(self.capture[1].latest,
-                                   detector=detector_from_settings(settings.vision),
+                                   detector=DetectorSettings.from_settings(settings.vision),
                                    models=models)
         self.vision[1].errored.connect(self._on_vision_error)
         self.sequence = PickSequence(self.robot, self.gripper, self.vision[1], settings=settings,
@@ -223,13 +223,13 @@ def teach_from_sim(cell: HeadlessCell, calibration, name: str, *, turn_deg: floa
     face's bounding box grown by that fraction: a loose box, as an operator draws one
     around a turned object.
     """
-    from app.vision_wiring import detector_from_settings
+    from services.vision.features import DetectorSettings
     from services.vision.models import Thresholds, teach
 
     s = cell.settings
     frame, px = place_for_teaching(cell, calibration, name, turn_deg=turn_deg)
     roi = loose_box(px, margin)
-    model = teach(frame.image, roi, name=name, detector=detector_from_settings(s.vision),
+    model = teach(frame.image, roi, name=name, detector=DetectorSettings.from_settings(s.vision),
                   thresholds=Thresholds.from_settings(s.vision),
                   grip_force_n=s.gripper.default_force_n)
     msg = (f"taught {name!r} from the simulated camera: box {roi[2]}x{roi[3]} at "
@@ -442,8 +442,8 @@ def pick_on_sim(settings, model_name: str, *, place=None, seed=None, cycles: int
     from PySide6 import QtCore
 
     from app.composition import start_sim
-    from app.pick_calibration import ensure_calibration
     from services.paths import library_dir
+    from services.pick.calibration_choice import ensure_calibration
     from services.run_log import RunLog
     from services.vision.models import ModelLibrary, ModelNotFoundError, VisionInputError
 

@@ -20,7 +20,7 @@ import time
 
 from PySide6 import QtCore
 
-from app.pick_calibration import CalibrationRun
+from services.pick.calibration_choice import CalibrationRun
 from services.pick.cell_calibration import CalibrationMissing, load_cell_calibration
 from services.pick.results import SUCCESS
 from services.pick.sequence import MEASURE_STEPS, PICK_STEPS, PickSequence

@@ -31,14 +31,7 @@ from widgets.overlays import (
 )
 from widgets.teach_dialog import TeachDialog
 
-__all__ = ["VisionController", "attach_vision", "detector_from_settings"]
-
-
-def detector_from_settings(vision) -> DetectorSettings:
-    """The detector the settings choose (the SURF Hessian threshold among them)."""
-    if vision.detector.upper() == "SURF":
-        return DetectorSettings.of("SURF", hessian_threshold=float(vision.hessian_threshold))
-    return DetectorSettings.of(vision.detector)
+__all__ = ["VisionController", "attach_vision"]
 
 
 def _status_of(ident: Identification, name: str) -> str:
@@ -67,7 +60,7 @@ class VisionController(QtCore.QObject):
         self.console = console
         settings = console.settings
         window, pane = console.window, console.pane
-        self.detector = detector_from_settings(settings.vision)
+        self.detector = DetectorSettings.from_settings(settings.vision)
         self.thresholds = Thresholds.from_settings(settings.vision)
         self.grip_force_n = settings.gripper.default_force_n
         self.library = ModelLibrary(library_dir(settings.vision.library_dir))

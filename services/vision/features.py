@@ -77,6 +77,14 @@ class DetectorSettings:
         name = str(name).upper()
         return cls(name, tuple({**_DEFAULT_PARAMS.get(name, {}), **params}.items()))
 
+    @classmethod
+    def from_settings(cls, vision) -> DetectorSettings:
+        """The detector a :class:`services.settings.VisionSettings` chooses (the SURF
+        Hessian threshold among them)."""
+        if vision.detector.upper() == "SURF":
+            return cls.of("SURF", hessian_threshold=float(vision.hessian_threshold))
+        return cls.of(vision.detector)
+
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready ``{"name": ..., "params": {...}}``."""
         return {"name": self.name, "params": dict(self.params)}

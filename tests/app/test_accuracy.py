@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from app.accuracy import MAX_MEAN_ABS_MM, MAX_RELATIVE_ERROR, _relative, run_experiment
 from app.cli import main
 from services import paths
+from services.accuracy import MAX_MEAN_ABS_MM, MAX_RELATIVE_ERROR, _relative, run_experiment
 from services.sim.world import DEFAULT_MOUNT, default_intrinsics
 from services.vision.calibration import load_camera_calibration, load_hand_eye
 

@@ -29,7 +29,7 @@ def fast_settings(**overrides) -> Settings:
 def pick_assets(tmp_path_factory, qapp):
     """A folder with camera.yaml, hand_eye.yaml and models/yellow_clip, made once."""
     from app.headless_pick import HeadlessCell, teach_from_sim
-    from app.pick_calibration import ensure_calibration
+    from services.pick.calibration_choice import ensure_calibration
     from services.sim.process import SimProcess
     from services.vision.models import ModelLibrary
 

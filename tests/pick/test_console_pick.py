@@ -103,7 +103,7 @@ def test_without_calibration_files_the_sim_camera_is_calibrated_before_the_first
     The calibration itself is the real one in the session fixture (``pick_assets``);
     here a stand-in writes its files, to test the wiring without paying for it twice.
     """
-    import app.pick_calibration as pc
+    import services.pick.calibration_choice as pc
 
     calls = []
 

@@ -1,6 +1,6 @@
 """View plans for calibration on the robot: where to pose the camera over the board.
 
-Qt-free geometry, run by :class:`app.calibration_run.ViewPlanRun` through the console's
+Qt-free geometry, run by :class:`services.calibration.run.ViewPlanRun` through the console's
 robot link. How a plan finds the board without knowing the camera's mount: it starts
 where the operator put the robot (the whole board in view), backs off along the flange
 z axis (the camera looks roughly along it, as on the paper's gripper) until the board
@@ -121,7 +121,7 @@ def ring_views(T_base_board: np.ndarray, board: BoardSpec, n: int, *, T_flange_c
     -------
     list of (4, 4) float64 ``T_base_flange``
     """
-    from app.calibrate import look_at
+    from services.calibration.sim import look_at
 
     rng = np.random.default_rng(0) if rng is None else rng
     tb = np.asarray(T_base_board, dtype=float)

@@ -17,7 +17,7 @@ import time
 import numpy as np
 from PySide6 import QtCore
 
-from app.calibration_plan import STAY, PlanView
+from services.calibration.plan import STAY, PlanView
 from services.geometry import matrix_to_pose, pose_to_matrix
 from services.vision.calibration import CalibrationError, CornerResult
 

@@ -3,7 +3,7 @@
 The intrinsics and the hand-eye come from the calibration YAMLs
 (``services.paths.intrinsics_path`` / ``hand_eye_path``). When they are absent and the
 cell is the simulated one, the calibration engineer's headless calibration
-(:func:`app.calibrate.sim_calibration`: chessboard views, Zhang + Park) runs once and
+(:func:`services.calibration.sim.sim_calibration`: chessboard views, Zhang + Park) runs once and
 its result is saved there, exactly as ``gripsight calibrate --sim`` would. The pick
 never reads the simulator's true mount or intrinsics; only the calibration run renders
 with them, as the simulated camera's physics.
@@ -34,7 +34,7 @@ _RUN_LOCK = threading.Lock()
 
 
 def _calibrate_sim_and_save(settings: Settings, *, seed: int) -> str:
-    from app.calibrate import sim_calibration
+    from services.calibration.sim import sim_calibration
 
     c = settings.calibration
     board = BoardSpec(c.board_cols, c.board_rows, c.square_mm)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.calibration_plan import (
+from services.calibration.plan import (
     STAY,
     CameraViewsPlan,
     HandEyePlan,
@@ -15,7 +15,7 @@ from app.calibration_plan import (
     orbit_views,
     ring_views,
 )
-from app.calibration_run import same_view
+from services.calibration.run import same_view
 from services.geometry import invert, pose_to_matrix
 from services.vision.calibration import (
     BoardSpec,
@@ -75,7 +75,7 @@ def test_camera_views_plan_gives_views_for_zhang_without_intrinsics(cell):
     n, views, visited = _run(plan, cell)
     assert n == len(views) == 12  # start, probe, back-off, 5 orbits, 4 pans: all see it
     assert all(inside(t, LO, HI) for t in visited)
-    from app.calibration_wiring import coverage_hint
+    from services.calibration.coverage import coverage_hint
     assert "none yet near" not in coverage_hint([v.corners for v in views], (640, 480))
     calib = calibrate_camera([v.corners for v in views], BOARD, views[0].image_size,
                              fix_k3=True)
@@ -151,7 +151,7 @@ def test_same_view_tells_a_still_board_from_a_moving_one():
 
 
 def test_coverage_hint_names_the_image_corners_not_reached():
-    from app.calibration_wiring import coverage_hint
+    from services.calibration.coverage import coverage_hint
 
     assert coverage_hint([], None).startswith("No views yet")
     centre = np.array([[300.0, 220.0], [310.0, 230.0]])
