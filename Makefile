@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint sim screenshot clean
+.PHONY: run test lint sim screenshot accuracy-plot icons clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -31,7 +31,14 @@ sim: $(STAMP)
 	$(BIN)/gripsight sim
 
 screenshot: $(STAMP)
-	xvfb-run -a $(BIN)/gripsight screenshot --out console.png
+	xvfb-run -a -s "-screen 0 1440x900x24" $(BIN)/gripsight screenshot --frames 60 \
+	    --width 1100 --palette --out docs/console.png
+
+accuracy-plot: $(STAMP)
+	$(BIN)/gripsight accuracy --plot docs/accuracy.png
+
+icons: $(STAMP)
+	QT_QPA_PLATFORM=offscreen $(BIN)/python -m widgets.icons assets
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

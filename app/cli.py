@@ -11,6 +11,8 @@ import importlib
 import importlib.util
 import sys
 
+from services.about import gripsight_version
+
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "console": ("app.console", "open the operator console (the default)"),
@@ -40,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="gripsight",
         description="Operator console for vision-guided picking with an eye-in-hand camera.")
+    parser.add_argument("--version", action="version", version=f"gripsight {gripsight_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (mod, help_) in _available().items():
         p = sub.add_parser(name, help=help_, description=help_)
@@ -52,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help"):
+    if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help", "--version"):
         argv = ["console", *argv]
     parser = build_parser()
     args = parser.parse_args(argv)

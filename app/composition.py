@@ -9,6 +9,8 @@
     [teaching and identification]  app.vision_wiring.attach_vision
     [pick sequence]                app.pick_wiring.attach_pick
     [calibration wizard]           app.calibration_wiring.attach_calibration
+    [Esc in any window, dialogs too (StopKey)] --> [JogPanel STOP]
+    [Help → About] --> [AboutDialog: versions, devices];  window layout <--> window.ini
 
 The sections of :class:`Console` follow this order (the camera is started by
 :meth:`Console.start`). Nothing outside ``app`` constructs a device.
@@ -24,12 +26,15 @@ from PySide6 import QtCore
 from app.calibration_wiring import attach_calibration
 from app.pick_wiring import attach_pick
 from app.vision_wiring import attach_vision
+from services.about import device_lines, versions
 from services.camera.worker import start_capture, stop_capture
 from services.geometry import Pose
 from services.links import make_gripper_link, make_robot_link
-from services.settings import SIM_GRIPPER_KIND, SIM_ROBOT_KIND, Settings
+from services.settings import SIM_GRIPPER_KIND, SIM_ROBOT_KIND, Settings, settings_path
 from services.sim.process import SimProcess
+from widgets.about import AboutDialog
 from widgets.main_window import MainWindow
+from widgets.stop_key import STOP_KEY_TEXT, StopKey
 
 log = logging.getLogger("gripsight")
 
@@ -132,6 +137,17 @@ class Console(QtCore.QObject):
         self.pick = attach_pick(self)
         self.calibration = attach_calibration(self)
 
+        # [Esc] stops like the STOP button, from any window; [About]; the window's layout
+        self.stop_key = StopKey(parent=self)
+        self.stop_key.pressed.connect(self.jog.stop_requested)
+        self.jog.show_stop_key(STOP_KEY_TEXT)
+        self.pick.panel.show_stop_key(STOP_KEY_TEXT)
+        self.window.about_requested.connect(self.show_about)
+        self.about_dialog: AboutDialog | None = None
+        self.layout_store = QtCore.QSettings(str(settings_path().parent / "window.ini"),
+                                             QtCore.QSettings.Format.IniFormat)
+        self.window.restore_layout(self.layout_store)
+
     # --- start and stop -----------------------------------------------------------------
     def start(self) -> None:
         ep = self.endpoints
@@ -165,6 +181,8 @@ class Console(QtCore.QObject):
         if self._shut:
             return
         self._shut = True
+        self.stop_key.uninstall()
+        self.window.save_layout(self.layout_store)
         if self._capture is not None:
             self._capture[1].frame_ready.disconnect(self._pull_frame)
         self.calibration.shutdown()
@@ -175,6 +193,17 @@ class Console(QtCore.QObject):
             self._capture = None
         self.robot.close()
         self.gripper.close()
+
+    @QtCore.Slot()
+    def show_about(self) -> AboutDialog:
+        ep = self.endpoints
+        devices = device_lines(self.settings, camera=ep.camera, robot=ep.robot,
+                               gripper=ep.gripper, simulated=self.sim is not None)
+        if self.about_dialog is None:
+            self.about_dialog = AboutDialog(versions(), devices, parent=self.window)
+        self.about_dialog.show()
+        self.about_dialog.raise_()
+        return self.about_dialog
 
     # --- camera -------------------------------------------------------------------------
     def _camera_opened(self, description: str) -> None:

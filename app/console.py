@@ -60,6 +60,10 @@ def add_screenshot_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("console.png"), help="PNG to write")
     p.add_argument("--frames", type=int, default=20, help="frames to receive before the grab")
     p.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for them")
+    p.add_argument("--width", type=int, default=0, metavar="PX",
+                   help="scale the picture to this width (0: the window's own)")
+    p.add_argument("--palette", action="store_true",
+                   help="write 256 colours (a smaller PNG, e.g. for the README)")
 
 
 def _settings_from_args(args) -> tuple:
@@ -114,11 +118,15 @@ def _run(args, *, screenshot: bool) -> int:
         return 2
     if problem and screenshot:
         os.environ["QT_QPA_PLATFORM"] = "offscreen"
-    from PySide6 import QtCore, QtWidgets
+    from PySide6 import QtCore, QtGui, QtWidgets
 
     t_start = time.monotonic()
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
     app.setApplicationName("Gripsight")
+    from widgets.icons import app_icon
+
+    app.setWindowIcon(app_icon())
+    app.setDesktopFileName("gripsight")  # assets/gripsight.desktop, as installed
     try:
         console, sim = build(args, app)
     except Exception as exc:
@@ -149,8 +157,13 @@ def _run(args, *, screenshot: bool) -> int:
         if console.frames_received < args.frames:
             print(f"gripsight: only {console.frames_received} frames in {args.timeout:.0f} s",
                   file=sys.stderr)
-        pix = console.window.grab()
-        ok = pix.save(str(args.out), "PNG")
+        pix = console.window.grab().toImage()
+        if args.width > 0:
+            pix = pix.scaledToWidth(args.width, QtCore.Qt.TransformationMode.SmoothTransformation)
+        if args.palette:
+            pix = pix.convertToFormat(QtGui.QImage.Format.Format_Indexed8,
+                                      QtCore.Qt.ImageConversionFlag.AvoidDither)
+        ok = pix.save(str(args.out), "PNG", 9)
         print(f"{'wrote' if ok else 'could not write'} {args.out} "
               f"({pix.width()}x{pix.height()}, {console.frames_received} frames, "
               f"start to grab {time.monotonic() - t_start:.1f} s)")

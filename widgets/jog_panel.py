@@ -8,6 +8,7 @@ from __future__ import annotations
 from PySide6 import QtCore, QtWidgets
 
 from services.geometry import Pose
+from widgets.icons import icon
 
 __all__ = ["JogPanel"]
 
@@ -51,6 +52,7 @@ class JogPanel(QtWidgets.QGroupBox):
         self.stop_button.setToolTip("Stop the robot and the gripper at once")
         self.stop_button.setStyleSheet(
             "QPushButton { background:#b71c1c; color:white; font-weight:bold; padding:6px; }")
+        self.stop_button.setIcon(icon("stop"))
         self.stop_button.clicked.connect(self.stop_requested)
         self.pose_label = QtWidgets.QLabel("pose: –")
         self.pose_label.setObjectName("pose_label")
@@ -74,6 +76,12 @@ class JogPanel(QtWidgets.QGroupBox):
         lay.addWidget(self.stop_button)
         self.set_robot_enabled(False)
         self.set_gripper_enabled(False)
+
+    def show_stop_key(self, key: str) -> None:
+        """Name the key that stops from anywhere (``app`` wires it) on the button."""
+        self.stop_button.setText(f"STOP  ({key})")
+        self.stop_button.setToolTip(f"Stop the robot and the gripper at once ({key}, from "
+                                    "any window of the console)")
 
     def set_robot_enabled(self, on: bool) -> None:
         for b in self.buttons.values():

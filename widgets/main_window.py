@@ -10,6 +10,7 @@ from __future__ import annotations
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from widgets.camera_pane import CameraPane
+from widgets.icons import app_icon
 from widgets.jog_panel import JogPanel
 from widgets.log_pane import LogPane
 from widgets.status import ConnectionIndicator
@@ -19,6 +20,7 @@ __all__ = ["MainWindow"]
 
 class MainWindow(QtWidgets.QMainWindow):
     settings_requested = QtCore.Signal()
+    about_requested = QtCore.Signal()
     closing = QtCore.Signal()
 
     def __init__(self, *, jog_step_mm: float = 10.0, force_n: float = 8.0,
@@ -26,6 +28,7 @@ class MainWindow(QtWidgets.QMainWindow):
         super().__init__(parent)
         self.setWindowTitle("Gripsight — eye-in-hand picking console")
         self.resize(1400, 880)
+        self.setWindowIcon(app_icon())
         self.camera_pane = CameraPane()
         self.jog_panel = JogPanel(step_mm=jog_step_mm, force_n=force_n)
         self.log_pane = LogPane()
@@ -56,6 +59,7 @@ class MainWindow(QtWidgets.QMainWindow):
         main.setStretchFactor(0, 4)
         main.setStretchFactor(1, 1)
         self.setCentralWidget(main)
+        self.splitters = {"top": top, "main": main}  # remembered between runs
 
         bar = self.statusBar()
         for ind in self.indicators.values():
@@ -69,6 +73,17 @@ class MainWindow(QtWidgets.QMainWindow):
         quit_act.triggered.connect(self.close)
         menu.addAction(quit_act)
         self.view_menu = self.menuBar().addMenu("&View")
+        self.menuBar().addMenu("&Tools")  # filled by the wiring (calibration); Help stays last
+        self.help_menu = self.menuBar().addMenu("&Help")
+        self.about_action = QtGui.QAction("&About Gripsight…", self)
+        self.about_action.triggered.connect(self.about_requested)
+        self.help_menu.addAction(self.about_action)
+        self.logo = QtWidgets.QLabel()  # kept: PySide does not hand a corner widget over
+        self.logo.setObjectName("logo")
+        self.logo.setPixmap(self.windowIcon().pixmap(22, 22))
+        self.logo.setToolTip("Gripsight")
+        self.logo.setContentsMargins(0, 0, 6, 0)
+        self.menuBar().setCornerWidget(self.logo, QtCore.Qt.Corner.TopRightCorner)
 
     def add_side_panel(self, widget: QtWidgets.QWidget, *, stretch: int = 0) -> None:
         """Add an object panel (library, readout, pick buttons) above the jog panel."""
@@ -76,6 +91,23 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def add_bottom_tab(self, widget: QtWidgets.QWidget, title: str) -> None:
         self.bottom_tabs.addTab(widget, title)
+
+    def save_layout(self, store: QtCore.QSettings) -> None:
+        """Keep the window's geometry and splitter sizes in ``store``."""
+        store.setValue("window/geometry", self.saveGeometry())
+        for name, sp in self.splitters.items():
+            store.setValue(f"window/splitter_{name}", sp.saveState())
+        store.sync()
+
+    def restore_layout(self, store: QtCore.QSettings) -> None:
+        """Put back what :meth:`save_layout` kept (nothing kept: the defaults stay)."""
+        geometry = store.value("window/geometry")
+        if isinstance(geometry, QtCore.QByteArray) and not geometry.isEmpty():
+            self.restoreGeometry(geometry)
+        for name, sp in self.splitters.items():
+            state = store.value(f"window/splitter_{name}")
+            if isinstance(state, QtCore.QByteArray) and not state.isEmpty():
+                sp.restoreState(state)
 
     def closeEvent(self, event: QtGui.QCloseEvent) -> None:  # noqa: N802 (Qt name)
         self.closing.emit()

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from widgets.icons import icon
+
 __all__ = ["PickPanel"]
 
 _MARK = {"done": "✓", "failed": "✗", "stopped": "■", "running": "▶", "": " "}
@@ -66,6 +68,7 @@ class PickPanel(QtWidgets.QGroupBox):
                                     "holds or opens as the settings say (pick.on_stop)")
         self.stop_button.setStyleSheet(
             "QPushButton { background:#b71c1c; color:white; font-weight:bold; }")
+        self.stop_button.setIcon(icon("stop"))
         self.stop_button.clicked.connect(self.stop_requested)
         head = QtWidgets.QHBoxLayout()
         head.addWidget(self.cycle_label, 1)
@@ -115,6 +118,12 @@ class PickPanel(QtWidgets.QGroupBox):
         """Enable the buttons ("" ) or disable them with a reason shown as tooltip."""
         self._enabled_reason = reason
         self._update_buttons()
+
+    def show_stop_key(self, key: str) -> None:
+        """Name the key that stops from anywhere (``app`` wires it) on the button."""
+        self.stop_button.setText(f"Stop  ({key})")
+        self.stop_button.setToolTip(f"{self.stop_button.toolTip()} ({key}, from any window "
+                                    "of the console)")
 
     def set_running(self, running: bool) -> None:
         self._running = bool(running)

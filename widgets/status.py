@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from PySide6 import QtCore, QtWidgets
 
+from widgets.icons import icon
+
 __all__ = ["ConnectionIndicator", "STATE_COLOURS"]
 
 STATE_COLOURS = {
@@ -15,7 +17,11 @@ STATE_COLOURS = {
 
 
 class ConnectionIndicator(QtWidgets.QWidget):
-    """A coloured dot and a name; the tooltip holds the detail (address, last error)."""
+    """A state icon and a name; the tooltip holds the detail (address, last error).
+
+    The icons (``assets/icons/status-*.svg``) differ in shape as well as colour: tick,
+    open ring, dash, cross.
+    """
 
     def __init__(self, name: str, *, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
@@ -37,7 +43,6 @@ class ConnectionIndicator(QtWidgets.QWidget):
             raise ValueError(f"unknown connection state {state!r}; "
                              f"expected one of {sorted(STATE_COLOURS)}")
         self.state, self.detail = state, detail
-        self._dot.setStyleSheet(
-            f"background:{STATE_COLOURS[state]}; border-radius:6px; border:1px solid #222;")
+        self._dot.setPixmap(icon(f"status-{state}").pixmap(12, 12))
         self._label.setText(f"{self.name}: {state}")
         self.setToolTip(f"{self.name}: {state}" + (f"\n{detail}" if detail else ""))

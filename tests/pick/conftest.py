@@ -83,6 +83,15 @@ def calibration(pick_data):
     return load_cell_calibration(Settings().calibration)
 
 
+@pytest.fixture
+def console(qtbot, start_console, pick_data):
+    """A console on ``sim_cell`` with fast motions, both links up and the model listed."""
+    c = start_console(fast_settings(**{"camera.max_fps": 30.0}))
+    qtbot.waitUntil(lambda: c.robot.state == "connected" and c.gripper.state == "connected"
+                    and MODEL in c.pick.panel.pick_buttons, timeout=10000)
+    return c
+
+
 def make_cell(settings, sim, calibration, model):
     from app.headless_pick import HeadlessCell
 

@@ -6,7 +6,6 @@ import math
 import shutil
 import time
 
-import pytest
 from PySide6 import QtCore
 
 from app.composition import Console, resolve_endpoints
@@ -14,14 +13,6 @@ from services.geometry import Pose
 from tests.pick.conftest import MODEL, fast_settings
 
 LEFT = QtCore.Qt.MouseButton.LeftButton
-
-
-@pytest.fixture
-def console(qtbot, start_console, pick_data):
-    c = start_console(fast_settings(**{"camera.max_fps": 30.0}))
-    qtbot.waitUntil(lambda: c.robot.state == "connected" and c.gripper.state == "connected"
-                    and MODEL in c.pick.panel.pick_buttons, timeout=10000)
-    return c
 
 
 def _obj(truth):
