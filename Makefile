@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint sim screenshot accuracy-plot icons clean
+.PHONY: run test lint sim screenshot accuracy-plot icons desktop clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -39,6 +39,14 @@ accuracy-plot: $(STAMP)
 
 icons: $(STAMP)
 	QT_QPA_PLATFORM=offscreen $(BIN)/python -m widgets.icons assets
+
+# the desktop's application menu entry and icon, for the user who runs make
+DESKTOP_DIR := $(HOME)/.local/share
+desktop:
+	install -Dm644 assets/gripsight.desktop $(DESKTOP_DIR)/applications/gripsight.desktop
+	install -Dm644 assets/gripsight.svg $(DESKTOP_DIR)/icons/hicolor/scalable/apps/gripsight.svg
+	for n in 16 24 32 48 64 128 256; do install -Dm644 assets/icons/hicolor/$${n}x$${n}/apps/gripsight.png \
+	    $(DESKTOP_DIR)/icons/hicolor/$${n}x$${n}/apps/gripsight.png; done
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

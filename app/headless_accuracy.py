@@ -10,8 +10,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import sys
+from pathlib import Path
 
-from services.accuracy import TEACH_DEPTH_MM, format_report, run_experiment
+from services.accuracy import TEACH_DEPTH_MM, format_report, position_errors, run_experiment
 from services.settings import load_settings
 
 __all__ = ["add_arguments", "run"]
@@ -39,6 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-refine", dest="refine", action="store_false",
                         help="use identification's centres as they are, without the ECC "
                              "sub-pixel alignment of the model crop")
+    parser.add_argument("--plot", type=Path, metavar="FILE.png", default=None,
+                        help="also draw the errors per position of every run into a PNG "
+                             "(rendered offscreen: no display needed)")
     parser.add_argument("--check", action="store_true",
                         help="exit with status 3 when a target is not met")
 
@@ -61,5 +67,35 @@ def run(args: argparse.Namespace) -> int:
                          min_colour_score=args.min_colour, teach_depth_mm=args.teach_depth,
                          calibration_views=args.calibration_views, refine=args.refine)
     print(json.dumps(rep, indent=1) if args.json else format_report(rep))
+    if args.plot is not None and not _plot(rep, args.plot):
+        print(f"gripsight accuracy: could not write {args.plot}", file=sys.stderr)
+        return 1
     met = all(r["met"] for r in rep["runs"] if r["has_target"])
     return 3 if (args.check and not met) else 0
+
+
+def _plot(rep: dict, path: Path) -> bool:
+    """The errors per position of every run, drawn offscreen into ``path``."""
+    os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+    from PySide6 import QtWidgets
+
+    from widgets.accuracy_plot import AccuracyPlot
+
+    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
+    series = {r["name"]: position_errors(r) for r in rep["runs"] if "camera" in r}
+    cal = rep["calibration"]["camera"]
+    plot = AccuracyPlot(series, target_relative=rep["targets"]["max_relative_error"],
+                        title=f"gripsight accuracy: {len(rep['runs'][0]['positions'])} positions, "
+                              f"D = {rep['baseline_mm']:g} mm, centres from "
+                              f"{'identification' if rep['centres'] == 'identify' else 'truth'}, "
+                              f"calibration RMS {cal['rms_px']:.3f} px (seed {rep['seed']})")
+    try:
+        ok = plot.save_png(str(path))
+    finally:
+        plot.close()
+        plot.deleteLater()
+        app.processEvents()
+    if ok:
+        print(f"wrote {path}")
+    return ok
+

@@ -47,7 +47,7 @@ from services.vision.stereo import (
 )
 
 __all__ = ["MAX_RELATIVE_ERROR", "MAX_MEAN_ABS_MM", "TEACH_DEPTH_MM", "run_experiment",
-           "format_report"]
+           "format_report", "position_errors"]
 
 MAX_RELATIVE_ERROR = 0.01      # per axis, every position (the paper reports < 4 %)
 MAX_MEAN_ABS_MM = 2.0          # mean absolute 3-D error
@@ -375,3 +375,16 @@ def format_report(rep: dict) -> str:
         if run["has_target"]:
             lines.append(f"  targets {'MET' if run['met'] else 'NOT MET'}")
     return "\n".join(lines)
+
+
+def position_errors(run: dict, frame: str = "camera") -> dict[str, np.ndarray]:
+    """Per located position of one run of the report: ``depth_mm`` (the true camera z),
+    ``abs_3d_mm`` (|3-D error|) and ``max_relative`` (the largest axis' relative error),
+    sorted by depth; positions without a result are left out."""
+    rows = sorted((r for r in run["positions"] if f"error_{frame}_mm" in r),
+                  key=lambda r: r["truth_camera_mm"][2])
+    return {"depth_mm": np.array([r["truth_camera_mm"][2] for r in rows], dtype=float),
+            "abs_3d_mm": np.array([np.linalg.norm(r[f"error_{frame}_mm"]) for r in rows],
+                                  dtype=float),
+            "max_relative": np.array([max(r[f"relative_error_{frame}"]) for r in rows],
+                                     dtype=float)}

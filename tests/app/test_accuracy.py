@@ -95,3 +95,17 @@ def test_calibrate_cli_default_location_and_refusals(capsys):
     rep = json.loads(capsys.readouterr().out)
     assert rep["files"] == [str(paths.intrinsics_path()), str(paths.hand_eye_path())]
     assert paths.intrinsics_path().is_file() and paths.hand_eye_path().is_file()
+
+
+def test_accuracy_plot_draws_every_run_into_a_png(tmp_path, capsys):
+    import cv2
+
+    out = tmp_path / "accuracy.png"
+    assert main(["accuracy", "--positions", "2", "--centres", "truth", "--baseline", "80",
+                 "--calibration-views", "10", "--plot", str(out)]) == 0
+    assert f"wrote {out}" in capsys.readouterr().out
+    img = cv2.imread(str(out))
+    assert img is not None and img.shape[1] == 1000
+    for rgb in ("1565c0", "2e7d32", "c62828"):  # the three runs' curves
+        bgr = np.array([int(rgb[i:i + 2], 16) for i in (4, 2, 0)])
+        assert (np.abs(img.astype(int) - bgr).sum(axis=2) < 30).sum() > 100, rgb
