@@ -11,14 +11,16 @@ import importlib
 import importlib.util
 import sys
 
+from services.about import gripsight_version
+
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "console": ("app.console", "open the operator console (the default)"),
     "sim": ("services.sim.cli", "run the simulated cell (robot TCP, gripper pty, camera stream)"),
     "teach": ("app.headless_vision", "teach a model from an image and a box"),
     "identify": ("app.headless_vision", "identify taught models in an image"),
-    "accuracy": ("app.accuracy", "the paper's 3-D accuracy experiment on the simulated cell"),
-    "calibrate": ("app.calibrate", "camera and hand-eye calibration on the simulated cell"),
+    "accuracy": ("app.headless_accuracy", "the paper's 3-D accuracy experiment on the simulated cell"),
+    "calibrate": ("app.headless_calibrate", "camera and hand-eye calibration on the simulated cell"),
     "pick": ("app.headless_pick", "one pick-and-place cycle, headless"),
     "screenshot": ("app.console", "start the console, grab its window to a PNG, and exit"),
 }
@@ -44,6 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="gripsight",
         description="Operator console for vision-guided picking with an eye-in-hand camera.")
+    parser.add_argument("--version", action="version", version=f"gripsight {gripsight_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (mod, help_) in _available().items():
         p = sub.add_parser(name, help=help_, description=help_)
@@ -56,7 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help"):
+    if argv == ["--version"]:  # without importing every command's module
+        print(f"gripsight {gripsight_version()}")
+        return 0
+    if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help", "--version"):
         argv = ["console", *argv]
     parser = build_parser()
     args = parser.parse_args(argv)

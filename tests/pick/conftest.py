@@ -29,7 +29,7 @@ def fast_settings(**overrides) -> Settings:
 def pick_assets(tmp_path_factory, qapp):
     """A folder with camera.yaml, hand_eye.yaml and models/yellow_clip, made once."""
     from app.headless_pick import HeadlessCell, teach_from_sim
-    from app.pick_calibration import ensure_calibration
+    from services.pick.calibration_choice import ensure_calibration
     from services.sim.process import SimProcess
     from services.vision.models import ModelLibrary
 
@@ -81,6 +81,15 @@ def calibration(pick_data):
     from services.pick.cell_calibration import load_cell_calibration
 
     return load_cell_calibration(Settings().calibration)
+
+
+@pytest.fixture
+def console(qtbot, start_console, pick_data):
+    """A console on ``sim_cell`` with fast motions, both links up and the model listed."""
+    c = start_console(fast_settings(**{"camera.max_fps": 30.0}))
+    qtbot.waitUntil(lambda: c.robot.state == "connected" and c.gripper.state == "connected"
+                    and MODEL in c.pick.panel.pick_buttons, timeout=10000)
+    return c
 
 
 def make_cell(settings, sim, calibration, model):

@@ -6,7 +6,6 @@ import math
 import shutil
 import time
 
-import pytest
 from PySide6 import QtCore
 
 from app.composition import Console, resolve_endpoints
@@ -14,14 +13,6 @@ from services.geometry import Pose
 from tests.pick.conftest import MODEL, fast_settings
 
 LEFT = QtCore.Qt.MouseButton.LeftButton
-
-
-@pytest.fixture
-def console(qtbot, start_console, pick_data):
-    c = start_console(fast_settings(**{"camera.max_fps": 30.0}))
-    qtbot.waitUntil(lambda: c.robot.state == "connected" and c.gripper.state == "connected"
-                    and MODEL in c.pick.panel.pick_buttons, timeout=10000)
-    return c
 
 
 def _obj(truth):
@@ -103,7 +94,7 @@ def test_without_calibration_files_the_sim_camera_is_calibrated_before_the_first
     The calibration itself is the real one in the session fixture (``pick_assets``);
     here a stand-in writes its files, to test the wiring without paying for it twice.
     """
-    import app.pick_calibration as pc
+    import services.pick.calibration_choice as pc
 
     calls = []
 
