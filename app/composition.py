@@ -30,8 +30,8 @@ from services.about import device_lines, versions
 from services.camera.worker import start_capture, stop_capture
 from services.geometry import Pose
 from services.links import make_gripper_link, make_robot_link
-from services.settings import SIM_GRIPPER_KIND, SIM_ROBOT_KIND, Settings, settings_path
-from services.sim.process import SimProcess
+from services.settings import Settings, settings_path
+from services.sim.process import start_sim
 from widgets.about import AboutDialog
 from widgets.main_window import MainWindow
 from widgets.stop_key import STOP_KEY_TEXT, StopKey
@@ -66,13 +66,6 @@ def resolve_endpoints(settings: Settings, sim=None) -> Endpoints:
         robot = None
     gripper = settings.gripper.port or (sim.gripper_port if sim is not None else None)
     return Endpoints(cam, robot, gripper)
-
-
-def start_sim(settings: Settings, **kw):
-    """The simulated cell with the device kinds the settings name (``SimProcess.start``)."""
-    return SimProcess.start(seed=kw.pop("seed", settings.sim.seed), fps=settings.sim.fps,
-                            robot=SIM_ROBOT_KIND[settings.robot.kind],
-                            gripper=SIM_GRIPPER_KIND[settings.gripper.kind], **kw)
 
 
 def needs_sim(settings: Settings) -> bool:

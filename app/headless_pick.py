@@ -441,10 +441,10 @@ def pick_on_sim(settings, model_name: str, *, place=None, seed=None, cycles: int
     ``teach_turn_deg`` and ``teach_margin``: a loose box around a turned object)."""
     from PySide6 import QtCore
 
-    from app.composition import start_sim
     from services.paths import library_dir
     from services.pick.calibration_choice import ensure_calibration
     from services.run_log import RunLog
+    from services.sim.process import start_sim
     from services.vision.models import ModelLibrary, ModelNotFoundError, VisionInputError
 
     out = out or sys.stdout

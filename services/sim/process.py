@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-__all__ = ["robot_address", "SimProcess", "SimProcessError", "SimStartError", "SimControlError"]
+__all__ = ["robot_address", "start_sim", "SimProcess", "SimProcessError", "SimStartError", "SimControlError"]
 
 
 class SimProcessError(RuntimeError):
@@ -234,3 +234,15 @@ class SimProcess:
     def __repr__(self) -> str:
         state = "running" if self.running else f"exited {self._popen.returncode}"
         return f"<SimProcess pid={self.pid} {state} robot={self.robot_address} camera={self.camera_url}>"
+
+
+def start_sim(settings, **kw) -> SimProcess:
+    """The simulated cell with the device kinds ``settings`` name (robot.kind, gripper.kind).
+
+    ``seed`` defaults to ``settings.sim.seed``; other keywords go to :meth:`SimProcess.start`.
+    """
+    from services.settings import SIM_GRIPPER_KIND, SIM_ROBOT_KIND
+
+    return SimProcess.start(seed=kw.pop("seed", settings.sim.seed), fps=settings.sim.fps,
+                            robot=SIM_ROBOT_KIND[settings.robot.kind],
+                            gripper=SIM_GRIPPER_KIND[settings.gripper.kind], **kw)
