@@ -133,8 +133,28 @@ def _gripper_mute(cell, req):
 
 def _gripper_fault(cell, req):
     with cell.lock:
-        cell.gripper.set_fault(_int(req, "fault"))
+        if "during" in req:  # a fault armed for a later moment: the kinds that have one
+            if not hasattr(cell.gripper, "corrupt_replies"):
+                raise _Refused(f"the {cell.gripper_kind} gripper has no armed faults "
+                               "('during')")
+            cell.gripper.set_fault(_int(req, "fault"), during=_str(req, "during"))
+        else:
+            cell.gripper.set_fault(_int(req, "fault"))
         return {"gripper": cell.gripper.status()}
+
+
+def _gripper_corrupt(cell, req):
+    if not hasattr(cell.gripper, "corrupt_replies"):
+        raise _Refused(f"the {cell.gripper_kind} gripper cannot corrupt its replies' CRC "
+                       "(use gripper_inject)")
+    with cell.lock:
+        cell.gripper.corrupt_replies(_int(req, "replies"))
+    return {}
+
+
+def _gripper_hang_up(cell, req):
+    cell.gripper.hang_up(_num(req, "seconds"))
+    return {"port": cell.gripper.port}
 
 
 def _stats(cell, req):
@@ -150,6 +170,7 @@ COMMANDS = {
     "remove": _remove, "mode": _mode, "home": _home, "teleport": _teleport,
     "robot_server": _robot_server, "robot_mute": _robot_mute, "gripper_inject": _gripper_inject,
     "gripper_fault": _gripper_fault, "gripper_mute": _gripper_mute,
+    "gripper_corrupt": _gripper_corrupt, "gripper_hang_up": _gripper_hang_up,
 }
 
 
