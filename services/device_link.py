@@ -235,16 +235,21 @@ class DeviceLink(QtCore.QObject):
         except self._encode_error as exc:
             cmd.fail_soon(f"cannot encode {cmd.kind}: {exc}")
             return cmd
+        self._track(cmd)
+        self._sent = (self._sent + [data])[-_SENT_KEPT:]
+        self._io.write(data)
+        self._io.flush()
+        return cmd
+
+    def _track(self, cmd: PendingCommand) -> None:
+        """Put ``cmd`` in flight: in the table, its reply time running (``_send`` does
+        this; a command made of several requests tracks itself with it)."""
         self._pending.add(cmd)
         # a weak reference: the timer belongs to the command, a strong one would be a
         # cycle through C++ that Python's collector cannot see
         ref = weakref.ref(cmd)
         cmd.timer.timeout.connect(lambda: self._timed_out(ref()))
         cmd.timer.start(round(self.settings.command_timeout_s * 1000))
-        self._sent = (self._sent + [data])[-_SENT_KEPT:]
-        self._io.write(data)
-        self._io.flush()
-        return cmd
 
     def _finish(self, cmd: PendingCommand, result: object) -> None:
         self._pending.release(cmd)

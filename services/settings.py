@@ -93,12 +93,22 @@ class GripperSettings:
                                   minimum=0.1, maximum=30.0)
     motion_timeout_s: float = _f(5.0, "s", "Time for the fingers to finish opening or closing",
                                  minimum=0.5, maximum=60.0)
-    default_force_n: float = _f(8.0, "N", "Grip force when a model sets none", minimum=0.5,
-                                maximum=40.0)
+    default_force_n: float = _f(8.0, "N", "Grip force when a model sets none (brought into "
+                                "the gripper's range: the sentence gripper's (0, 40] N, a "
+                                "Robotiq model's, e.g. 20-235 N for the 2F-85)", minimum=0.5,
+                                maximum=235.0)
     min_held_force_n: float = _f(1.0, "N", "Force below which a closed gripper holds nothing",
                                  minimum=0.1, maximum=40.0)
     tcp_mm: float = _f(140.0, "mm", "Finger-tip centre (the TCP) along the flange +z axis; "
                        "the fingers close along the flange x axis", minimum=0.0, maximum=500.0)
+    model: str = _f("2F-85", "", "Robotiq model (kind 'robotiq-2f'): '2F-85' (85 mm stroke, "
+                    "20-235 N) or '2F-140' (140 mm stroke, 10-125 N)",
+                    choices=("2F-85", "2F-140"))
+    slave_id: int = _f(9, "", "Modbus slave id of a Robotiq gripper (its factory default is 9)",
+                       minimum=1, maximum=247)
+    finger_speed_mm_s: float = _f(50.0, "mm/s", "Finger speed of a Robotiq gripper's motions "
+                                  "(2F-85: 20-150 mm/s, 2F-140: 30-250 mm/s)", minimum=20.0,
+                                  maximum=250.0)
 
 
 @dataclass(frozen=True)

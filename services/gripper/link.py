@@ -110,9 +110,9 @@ class GripperLink(DeviceLink):
 
     def __init__(self, settings: GripperSettings, *, poll_status_hz: float | None = 10.0,
                  reopen_max_s: float = 5.0, parent: QtCore.QObject | None = None) -> None:
-        super().__init__(settings, retired_kept=_RETIRED_KEPT, framer=gp.SentenceFramer(),
-                         encode=gp.encode, encode_error=gp.GripperProtocolError, poll_hz=poll_status_hz,
-                         parent=parent)
+        framer, encode, encode_error = self._codec()
+        super().__init__(settings, retired_kept=_RETIRED_KEPT, framer=framer, encode=encode,
+                         encode_error=encode_error, poll_hz=poll_status_hz, parent=parent)
         self.reopen_max_s = float(reopen_max_s)
         self._name: str | None = None
         self._next_seq = 1
@@ -120,6 +120,11 @@ class GripperLink(DeviceLink):
         self._port = self._io = _SP(self)
         self._port.readyRead.connect(self._on_ready_read)
         self._port.errorOccurred.connect(self._on_port_error)
+
+    def _codec(self) -> tuple:
+        """(framer, encode, encode error type) of the wire format: the sentences here;
+        another protocol over the same serial port overrides it."""
+        return gp.SentenceFramer(), gp.encode, gp.GripperProtocolError
 
     # --- port ---------------------------------------------------------------------------
     @property
