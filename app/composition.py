@@ -79,8 +79,11 @@ class Console(QtCore.QObject):
         self.settings = settings
         self.endpoints = endpoints
         self.sim = sim
+        from services.gripper.forces import default_force_n, force_range_n
+
         self.window = MainWindow(jog_step_mm=settings.robot.jog_step_mm,
-                                 force_n=settings.gripper.default_force_n)
+                                 force_n=default_force_n(settings.gripper),
+                                 max_force_n=force_range_n(settings.gripper)[1])
         self.log_pane = self.window.log_pane
         self.pane = self.window.camera_pane
         self.jog = self.window.jog_panel

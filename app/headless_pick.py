@@ -224,6 +224,7 @@ def teach_from_sim(cell: HeadlessCell, calibration, name: str, *, turn_deg: floa
     around a turned object.
     """
     from app.vision_wiring import detector_from_settings
+    from services.gripper.forces import default_force_n
     from services.vision.models import Thresholds, teach
 
     s = cell.settings
@@ -231,7 +232,7 @@ def teach_from_sim(cell: HeadlessCell, calibration, name: str, *, turn_deg: floa
     roi = loose_box(px, margin)
     model = teach(frame.image, roi, name=name, detector=detector_from_settings(s.vision),
                   thresholds=Thresholds.from_settings(s.vision),
-                  grip_force_n=s.gripper.default_force_n)
+                  grip_force_n=default_force_n(s.gripper))
     msg = (f"taught {name!r} from the simulated camera: box {roi[2]}x{roi[3]} at "
            f"({roi[0]}, {roi[1]}), {model.n_keypoints} keypoints; the box was found from the "
            "simulator's ground truth (teaching only; identification and picking never use it)")

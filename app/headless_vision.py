@@ -16,6 +16,7 @@ import json
 import sys
 
 from services import paths
+from services.gripper.forces import default_force_n
 from services.settings import load_settings
 from services.vision.features import DETECTORS, DetectorError, DetectorSettings
 from services.vision.models import (
@@ -87,7 +88,7 @@ def run_teach(args) -> int:
     try:
         settings, library, detector = _context(args)
         image = read_image(args.image)
-        force = settings.gripper.default_force_n if args.force_n is None else args.force_n
+        force = default_force_n(settings.gripper) if args.force_n is None else args.force_n
         model = teach(image, args.roi, name=args.name, detector=detector,
                       thresholds=Thresholds.from_settings(settings.vision), grip_force_n=force)
         folder = library.add(model, replace=args.replace)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from PySide6 import QtCore, QtWidgets
 
+from services.gripper.forces import default_force_n
 from services.paths import library_dir
 from services.vision.features import DetectorSettings
 from services.vision.models import ModelLibrary, Thresholds
@@ -69,7 +70,7 @@ class VisionController(QtCore.QObject):
         window, pane = console.window, console.pane
         self.detector = detector_from_settings(settings.vision)
         self.thresholds = Thresholds.from_settings(settings.vision)
-        self.grip_force_n = settings.gripper.default_force_n
+        self.grip_force_n = default_force_n(settings.gripper)
         self.library = ModelLibrary(library_dir(settings.vision.library_dir))
         self.latest_result: VisionResult | None = None
         self.results_received = 0

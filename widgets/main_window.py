@@ -22,12 +22,13 @@ class MainWindow(QtWidgets.QMainWindow):
     closing = QtCore.Signal()
 
     def __init__(self, *, jog_step_mm: float = 10.0, force_n: float = 8.0,
+                 max_force_n: float = 40.0,
                  parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.setWindowTitle("Gripsight — eye-in-hand picking console")
         self.resize(1400, 880)
         self.camera_pane = CameraPane()
-        self.jog_panel = JogPanel(step_mm=jog_step_mm, force_n=force_n)
+        self.jog_panel = JogPanel(step_mm=jog_step_mm, force_n=force_n, max_force_n=max_force_n)
         self.log_pane = LogPane()
         self.indicators = {name: ConnectionIndicator(name) for name in ("camera", "robot", "gripper")}
 

@@ -46,6 +46,7 @@ from pymodbus.pdu.register_message import (
 from PySide6 import QtCore
 
 from services.commands import PENDING, PendingCommand
+from services.gripper.forces import default_force_n
 from services.gripper.link import GripperLink
 from services.gripper.robotiq import registers as rq
 from services.gripper.robotiq.rtu import CrcError, RtuError, RtuStream
@@ -58,12 +59,6 @@ WATCH_INTERVAL_MS = 30
 #: The Modbus exception codes (Modbus Application Protocol v1.1b3, section 7).
 MODBUS_EXCEPTIONS = {1: "illegal function", 2: "illegal data address", 3: "illegal data value",
                      4: "server device failure", 5: "acknowledge", 6: "server device busy"}
-
-
-def force_range_n(settings: GripperSettings) -> tuple[float, float]:
-    """The grip forces the configured Robotiq model can press with, N."""
-    spec = rq.model_spec(settings.model)
-    return spec.force_min_n, spec.force_max_n
 
 
 class RobotiqGripperLink(GripperLink):
@@ -369,8 +364,7 @@ class RobotiqGripperLink(GripperLink):
     def open_fingers(self) -> PendingCommand:
         """Open fully (rPR 0): ``accepted`` when the write is answered, ``done(None)``
         when the fingers are there (gOBJ 3) or stopped on something (gOBJ 1)."""
-        lo, hi = force_range_n(self.settings)
-        return self._motion("OPEN", 0, min(max(self.settings.default_force_n, lo), hi))
+        return self._motion("OPEN", 0, default_force_n(self.settings))
 
     def close_fingers(self, force_n: float) -> PendingCommand:
         """Close fully (rPR 255) pressing with ``force_n`` newtons, in the model's range
