@@ -89,13 +89,20 @@ class ModelSpec:
     speed_min_mm_s: float
     speed_max_mm_s: float
 
+    def _in_range(self, value, lo: float, hi: float, what: str, unit: str) -> float:
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            v = math.nan
+        if not lo <= v <= hi:  # also refuses NaN
+            raise RobotiqRangeError(f"the {self.name}'s {what} must be a number in "
+                                    f"[{lo:g}, {hi:g}] {unit}, got {value!r}")
+        return v
+
     # --- opening (mm) <-> position count ------------------------------------------------
     def opening_to_count(self, opening_mm: float) -> int:
         """Position request for a finger opening; refuses one outside ``[0, stroke]``."""
-        v = _finite(opening_mm, "opening")
-        if not 0.0 <= v <= self.stroke_mm:
-            raise RobotiqRangeError(f"the {self.name}'s opening must be in [0, "
-                                    f"{self.stroke_mm:g}] mm, got {opening_mm!r}")
+        v = self._in_range(opening_mm, 0.0, self.stroke_mm, "opening", "mm")
         return round((self.stroke_mm - v) / self.stroke_mm * 255.0)
 
     def count_to_opening(self, count: int) -> float:
@@ -104,11 +111,7 @@ class ModelSpec:
     # --- force (N) <-> force count ------------------------------------------------------
     def force_to_count(self, force_n: float) -> int:
         """Force request for a grip force; refuses one outside the model's range."""
-        v = _finite(force_n, "grip force")
-        if not self.force_min_n <= v <= self.force_max_n:
-            raise RobotiqRangeError(f"the {self.name}'s grip force must be in "
-                                    f"[{self.force_min_n:g}, {self.force_max_n:g}] N, got "
-                                    f"{force_n!r}")
+        v = self._in_range(force_n, self.force_min_n, self.force_max_n, "grip force", "N")
         span = self.force_max_n - self.force_min_n
         return round((v - self.force_min_n) / span * 255.0)
 
@@ -118,11 +121,8 @@ class ModelSpec:
 
     # --- speed (mm/s) <-> speed count ---------------------------------------------------
     def speed_to_count(self, speed_mm_s: float) -> int:
-        v = _finite(speed_mm_s, "finger speed")
-        if not self.speed_min_mm_s <= v <= self.speed_max_mm_s:
-            raise RobotiqRangeError(f"the {self.name}'s finger speed must be in "
-                                    f"[{self.speed_min_mm_s:g}, {self.speed_max_mm_s:g}] mm/s, "
-                                    f"got {speed_mm_s!r}")
+        v = self._in_range(speed_mm_s, self.speed_min_mm_s, self.speed_max_mm_s,
+                           "finger speed", "mm/s")
         span = self.speed_max_mm_s - self.speed_min_mm_s
         return round((v - self.speed_min_mm_s) / span * 255.0)
 
@@ -145,16 +145,6 @@ def model_spec(name: str) -> ModelSpec:
     except KeyError:
         raise RobotiqRangeError(f"gripper model {name!r} is not one of "
                                 f"{', '.join(MODELS)}") from None
-
-
-def _finite(v, what: str) -> float:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        raise RobotiqRangeError(f"{what} must be a number, got {v!r}") from None
-    if not math.isfinite(f):
-        raise RobotiqRangeError(f"{what} must be finite, got {v!r}")
-    return f
 
 
 def _byte(v: int, what: str) -> int:
