@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from hypothesis import given
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymodbus.pdu.register_message import ReadInputRegistersResponse
 
@@ -42,6 +42,8 @@ def test_request_registers_follow_the_manual_byte_order():
     assert rq.Request.from_registers(req.to_registers()) == req
 
 
+# correctness, not speed: the machine is shared, and a loaded one draws slowly
+@settings(suppress_health_check=[HealthCheck.too_slow], deadline=None)
 @given(st.builds(rq.RegisterStatus, gACT=st.integers(0, 1), gGTO=st.integers(0, 1),
                  gSTA=st.integers(0, 3), gOBJ=st.integers(0, 3), gFLT=st.integers(0, 15),
                  kFLT=st.integers(0, 15), gPR=st.integers(0, 255), gPO=st.integers(0, 255),
