@@ -53,6 +53,20 @@ def sim_cell(tmp_path):
         proc.stop()
 
 
+@pytest.fixture(scope="module")
+def robotiq_sim(request, tmp_path_factory):
+    """A simulated cell with the Robotiq 2F-85 (``--gripper robotiq``), one per test
+    module; its scene seed is the module's ``SIM_SEED`` (7 if it has none)."""
+    from services.sim.process import SimProcess
+
+    proc = SimProcess.start(seed=getattr(request.module, "SIM_SEED", 7), gripper="robotiq",
+                            log_path=tmp_path_factory.mktemp("sim") / "sim.log")
+    try:
+        yield proc
+    finally:
+        proc.stop()
+
+
 @pytest.fixture
 def start_console(qtbot, sim_cell):
     """Build, show and start a Console on ``sim_cell`` with the given settings; every
