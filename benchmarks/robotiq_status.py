@@ -15,7 +15,10 @@ then measures, each over ``--seconds``:
   the statuses received a second and the wire load it puts on a 115200-baud bus
   (8 bytes out, 11 back, 10 bits a byte on the wire);
 * ``close``: the statuses a second the link reads while the fingers close
-  (``WATCH_INTERVAL_MS``).
+  (``WATCH_INTERVAL_MS``);
+* ``hang-up``: the port closed for 0.5 s (sim ``gripper_hang_up``) during a close:
+  how long until the close fails "gripper link lost", and until the link is connected
+  (re-activated) again.
 
 A script: it prints figures (wall and CPU time, and the load average beside them), it
 asserts nothing.
@@ -110,6 +113,19 @@ def main() -> int:
         dt = time.monotonic() - t_close
         print(f"close on nothing: {close.state} in {dt:.2f} s, {len(got) / dt:.0f} statuses/s "
               "read while the fingers moved")
+        # the port closed mid-close
+        opened = link.open_fingers()
+        spin(lambda: opened.finished, 10.0)
+        close = link.close_fingers(235.0)
+        spin(lambda: close.state == "accepted" or close.finished, 5.0)
+        t_hang = time.monotonic()
+        sim.control("gripper_hang_up", seconds=0.5)
+        spin(lambda: close.finished, 10.0)
+        t_lost = time.monotonic()
+        spin(lambda: link.state == "connected", 20.0)
+        print(f"hang-up mid-close: close {close.state} ({close.reason}) "
+              f"{1000 * (t_lost - t_hang):.0f} ms after the hang-up request; connected and "
+              f"re-activated {time.monotonic() - t_hang:.2f} s after it")
         link.close()
         spin(lambda: False, 0.1)
     print(f"load average {' '.join(f'{v:.1f}' for v in os.getloadavg())}")
