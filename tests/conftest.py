@@ -14,6 +14,14 @@ os.environ["QT_QPA_PLATFORM"] = "offscreen"
 os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")
 
 import pytest  # noqa: E402
+from hypothesis import HealthCheck, settings  # noqa: E402
+
+# Property tests check what is computed, never how fast: no per-example deadline and no
+# too-slow health check (on a loaded 2-core machine both failed tests whose properties
+# held). Speed is the benchmarks' business.
+settings.register_profile("gripsight", deadline=None,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile("gripsight")
 
 
 @pytest.fixture(autouse=True)
