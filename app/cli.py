@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "accuracy": ("app.accuracy", "the paper's 3-D accuracy experiment on the simulated cell"),
     "calibrate": ("app.calibrate", "camera and hand-eye calibration on the simulated cell"),
     "pick": ("app.headless_pick", "one pick-and-place cycle, headless"),
+    "serve": ("app.serve", "the cell without windows, driven over OPC UA (a line controller)"),
     "screenshot": ("app.console", "start the console, grab its window to a PNG, and exit"),
 }
 

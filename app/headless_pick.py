@@ -29,38 +29,18 @@ from pathlib import Path
 
 import numpy as np
 
+from services.cell.headless import HeadlessCell as ServiceCell
+from services.cell.headless import wait_until
 from services.settings import GRIPPER_KINDS, ROBOT_KINDS
 
 __all__ = ["add_arguments", "run", "HeadlessCell", "CycleReport", "teach_from_sim",
-           "run_cycles", "PLACE_TOLERANCE_MM"]
+           "run_cycles", "PLACE_TOLERANCE_MM", "wait_until"]
 
 #: A cycle counts as a success when the object ends this close to the place position.
 PLACE_TOLERANCE_MM = 5.0
 
 
-def _process(app, seconds: float) -> None:
-    from PySide6 import QtCore
-
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        app.processEvents(QtCore.QEventLoop.ProcessEventsFlag.AllEvents, 20)
-        time.sleep(0.002)
-
-
-def wait_until(app, predicate, timeout_s: float) -> bool:
-    """Run the event loop until ``predicate()`` or the timeout; True if it held."""
-    from PySide6 import QtCore
-
-    end = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > end:
-            return False
-        app.processEvents(QtCore.QEventLoop.ProcessEventsFlag.AllEvents, 20)
-        time.sleep(0.002)
-    return True
-
-
-class HeadlessCell:
+class HeadlessCell(ServiceCell):
     """Links, capture, vision and the pick sequence on a running simulated cell.
 
     Parameters
@@ -73,95 +53,13 @@ class HeadlessCell:
     """
 
     def __init__(self, settings, sim, calibration, models, *, log=None) -> None:
-        from PySide6 import QtCore
+        from app.cell_wiring import cell_parts
 
-        from app.vision_wiring import detector_from_settings
-        from services.camera.worker import start_capture
-        from services.links import make_gripper_link, make_robot_link
-        from services.pick.sequence import PickSequence
-        from services.vision_worker import start_vision
-
-        self.app = QtCore.QCoreApplication.instance() or QtCore.QCoreApplication(sys.argv[:1])
-        self.settings, self.sim = settings, sim
-        self.messages: list[tuple[str, str]] = []
-        self._log = log or (lambda level, msg: None)
-        self.robot = make_robot_link(settings.robot, poll_pose_hz=None)
-        self.gripper = make_gripper_link(settings.gripper, poll_status_hz=None)
-        for link in (self.robot, self.gripper):
-            link.log.connect(self._on_log)
-        self.capture = start_capture(sim.camera_url, max_fps=settings.camera.max_fps)
-        self.capture[1].errored.connect(self._on_camera_error)
-        self.vision = start_vision(self.capture[1].latest,
-                                   detector=detector_from_settings(settings.vision),
-                                   models=models)
-        self.vision[1].errored.connect(self._on_vision_error)
-        self.sequence = PickSequence(self.robot, self.gripper, self.vision[1], settings=settings,
-                                     calibration=calibration)
-        self.sequence.log.connect(self._on_log)
-        self.robot.connect_to(*sim.robot_address)
-        self.gripper.open_port(sim.gripper_port)
-        self._closed = False
-
-    def _on_log(self, level: str, message: str) -> None:
-        self.messages.append((level, message))
-        self._log(level, message)
-
-    # These may run in the capture or vision thread (this class is no QObject); they
-    # only append to a list and print, which is safe there.
-    def _on_camera_error(self, message: str) -> None:
-        self._on_log("error", f"camera: {message}")
-
-    def _on_vision_error(self, message: str) -> None:
-        self._on_log("error", f"vision: {message}")
-
-    def wait_ready(self, timeout_s: float = 15.0) -> None:
-        """Until both links are up and frames arrive; raises RuntimeError if not."""
-        ok = wait_until(self.app, lambda: self.robot.state == "connected"
-                        and self.gripper.state == "connected"
-                        and self.capture[1].latest() is not None, timeout_s)
-        if not ok:
-            raise RuntimeError(f"the simulated cell did not come up in {timeout_s:g} s: robot "
-                               f"{self.robot.state}, gripper {self.gripper.state}, camera "
-                               f"{'frames' if self.capture[1].latest() else 'no frames'}")
-
-    def frame_after(self, t: float, timeout_s: float = 5.0):
-        """The first captured frame with a timestamp after ``t`` (monotonic s)."""
-        latest = self.capture[1].latest
-        if not wait_until(self.app, lambda: (f := latest()) is not None and f.timestamp > t,
-                          timeout_s):
-            raise RuntimeError(f"no camera frame within {timeout_s:g} s")
-        return latest()
-
-    def run_cycle(self, model, *, place_mm=None, kind: str = "pick", timeout_s: float | None = None):
-        """Run one pick (or measurement) to its end; returns the PickResult."""
-        box: list = []
-        self.sequence.finished.connect(box.append)
-        try:
-            started = (self.sequence.pick(model, place_mm=place_mm) if kind == "pick"
-                       else self.sequence.measure(model))
-            if not started:
-                raise RuntimeError("a cycle is already running")
-            limit = timeout_s or 20 * self.settings.pick.step_timeout_s
-            if not wait_until(self.app, lambda: bool(box), limit):
-                self.sequence.stop(f"the cycle did not end in {limit:g} s")
-                wait_until(self.app, lambda: bool(box), 2.0)
-        finally:
-            self.sequence.finished.disconnect(box.append)
-        return box[0]
-
-    def close(self) -> None:
-        from services.camera.worker import stop_capture
-        from services.vision_worker import stop_vision
-
-        if self._closed:
-            return
-        self._closed = True
-        self.sequence.shutdown()
-        stop_vision(*self.vision)
-        stop_capture(*self.capture)
-        self.robot.close()
-        self.gripper.close()
-        _process(self.app, 0.05)
+        super().__init__(settings, **cell_parts(settings, camera=sim.camera_url,
+                                                calibration=calibration, models=models),
+                         log=log)
+        self.sim = sim
+        self.connect(sim.robot_address, sim.gripper_port)
 
 
 # --------------------------------------------------------------------------- teaching

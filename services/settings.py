@@ -159,6 +159,22 @@ class SimSettings:
     fps: float = _f(25.0, "Hz", "Frame rate of the simulated camera", minimum=1.0, maximum=60.0)
 
 
+OPCUA_SECURITY = ("none", "Basic256Sha256", "Aes256Sha256RsaPss", "Aes128Sha256RsaOaep")
+
+
+@dataclass(frozen=True)
+class OpcUaSettings:
+    endpoint: str = _f("opc.tcp://127.0.0.1:4840", "", "Where the cell's OPC UA server listens "
+                       "(gripsight serve, and the console when console_server is on); a "
+                       "non-loopback host needs security and a user (docs/opcua.md)")
+    security: str = _f("none", "", "Security policy, always SignAndEncrypt ('none': no "
+                       "encryption, loopback endpoints only)", choices=OPCUA_SECURITY)
+    allow_anonymous: bool = _f(True, "", "Accept anonymous sessions (read-only when security "
+                               "is on)")
+    console_server: bool = _f(False, "", "Serve OPC UA from the console (remote control is "
+                              "switched on by the operator)")
+
+
 @dataclass(frozen=True)
 class Settings:
     camera: CameraSettings = field(default_factory=CameraSettings)
@@ -168,6 +184,7 @@ class Settings:
     pick: PickSettings = field(default_factory=PickSettings)
     calibration: CalibrationSettings = field(default_factory=CalibrationSettings)
     sim: SimSettings = field(default_factory=SimSettings)
+    opcua: OpcUaSettings = field(default_factory=OpcUaSettings)
 
 
 class SettingsError(ValueError):
