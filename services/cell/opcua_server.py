@@ -120,10 +120,16 @@ class CellServer(QtCore.QObject):
     -------
     clients_changed(object)
         The activated sessions, a list of ``"user@host:port"``.
+    serving(str)
+        The endpoint, once the server answers (after :meth:`begin`).
+    failed(str)
+        Why the server did not start, or stopped by itself.
     log(str, str)
     """
 
     clients_changed = QtCore.Signal(object)
+    serving = QtCore.Signal(str)
+    failed = QtCore.Signal(str)
     log = QtCore.Signal(str, str)
 
     def __init__(self, control: CellControl, *, endpoint: str, security: str = "none",
@@ -151,6 +157,7 @@ class CellServer(QtCore.QObject):
                           (control.counters_changed, self._on_counters),
                           (control.recipes_changed, self._on_recipes)):
             sig.connect(slot)
+        self.serving.connect(self._resync)
 
     # --- lifecycle (Qt thread) ----------------------------------------------------------
     def start(self, timeout_s: float = 30.0) -> str:
@@ -175,12 +182,15 @@ class CellServer(QtCore.QObject):
             self._thread.join(5.0)
             raise ServerConfigError(f"the OPC UA server did not start on {self.endpoint}: "
                                     f"{self._error}") from self._error
-        # what changed while the address space was built
+        return self.endpoint
+
+    @QtCore.Slot(str)
+    def _resync(self, _endpoint: str = "") -> None:
+        """What changed while the address space was built (Qt thread)."""
         self._on_state(*self.control.state())
         self._on_links(self.control.links())
         self._on_recipes(self.control.recipes())
         self._on_counters(dict(self.control.counters))
-        return self.endpoint
 
     def stop(self, timeout_s: float = 10.0) -> None:
         """Close every session and stop the thread (call after ``control.shutdown()``)."""
@@ -201,6 +211,7 @@ class CellServer(QtCore.QObject):
             asyncio.run(self._serve())
         except BaseException as exc:  # start failed: start() raises it in the Qt thread
             self._error = exc
+            self.failed.emit(f"{type(exc).__name__}: {exc}")
         finally:
             self._ready.set()
 
@@ -214,6 +225,7 @@ class CellServer(QtCore.QObject):
                 self._port = server.bserver._server.sockets[0].getsockname()[1]
                 self.endpoint = f"opc.tcp://{self._host}:{self._port}"
             self._ready.set()
+            self.serving.emit(self.endpoint)
             watch = asyncio.create_task(self._watch_sessions())
             await self._stop_event.wait()
             watch.cancel()

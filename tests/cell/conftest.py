@@ -14,7 +14,8 @@ from services.settings import save_settings
 from tests.pick import conftest as _pick
 from tests.pick.conftest import fast_settings
 
-pick_assets = _pick.pick_assets  # the session's calibration and taught clip (a fixture)
+# the session's calibration and taught clip, copied into a test's data dir (fixtures)
+pick_assets, pick_data = _pick.pick_assets, _pick.pick_data
 NS = "urn:gripsight:cell"
 #: a Pick answers when the cycle ends: the client's request timeout and its
 #: keep-alive probe must outlast it (docs/opcua.md)

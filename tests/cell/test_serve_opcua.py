@@ -113,7 +113,8 @@ def test_bad_calls_are_refused_nothing_moves_and_sigterm_stops_the_pick(served):
             assert "no_such_model" in refusal
             assert _pose(sim) == before              # nothing was sent to the robot
 
-            sub_state = await root.get_child(f"{idx}:AutomaticModeState")
+            # a session waits for its own Pick to end: watch and stop from the other one
+            sub_state = await root_b.get_child(f"{idx}:AutomaticModeState")
             first = asyncio.create_task(root.call_method(f"{idx}:Pick", MODEL, *PLACE))
             t0 = time.monotonic()
             while await sub_state.read_value() != "SingleExecution":
@@ -130,6 +131,7 @@ def test_bad_calls_are_refused_nothing_moves_and_sigterm_stops_the_pick(served):
 
             # SIGTERM while a pick runs: the robot is stopped, the service exits 0
             sim.control("home")
+            sim.control("scene", seed=5)
             second = asyncio.create_task(root.call_method(f"{idx}:Pick", MODEL, *PLACE))
             t0 = time.monotonic()
             while await sub_state.read_value() != "SingleExecution":
