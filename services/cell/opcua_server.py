@@ -18,7 +18,7 @@ touched from the server thread and nothing of asyncua from the Qt thread.
 The address space (``docs/opcua.md``): ``Objects/Gripsight`` (our namespace
 ``urn:gripsight:cell``) holds the OPC 40100-1 parts by their browse names
 (VisionStateMachine with VisionAutomaticModeStateMachine, RecipeManagement,
-ResultManagement, SystemState/DiagnosticLevel) and Gripsight's own: the methods
+ResultManagement, DiagnosticLevel) and Gripsight's own: the methods
 Identify, Measure, Pick, PickAll, Stop, Reset, the variables State, link states,
 LastResult, counters, and the ResultReadyEventType event.
 """
@@ -295,10 +295,10 @@ class CellServer(QtCore.QObject):
         empty = CellResult("", "", "", time="")
         for fname, vtype, get in _RESULT_FIELDS:
             await var(last, fname, get(empty), vtype, f"last.{fname}")
-        # diagnostics: the system state and the links (40100-1's SystemState/DiagnosticLevel)
+        # 40100-1's DiagnosticLevel (UInt16; 0: the basic level, the only one here); the
+        # link states and the last refusal are Gripsight's own diagnostics
+        await var(root, "DiagnosticLevel", 0, ua.VariantType.UInt16, "diag.level")
         diag = await root.add_object(idx, "Diagnostics")
-        await var(diag, "SystemState", state, _S, "diag.state")
-        await var(diag, "DiagnosticLevel", "Basic", _S, "diag.level")
         for k in ("camera", "robot", "gripper"):
             await var(diag, f"{k.capitalize()}State", links[k], _S, f"link.{k}")
             n[f"root.link.{k}"] = await root.add_variable(
@@ -472,7 +472,7 @@ class CellServer(QtCore.QObject):
 
     def _on_state(self, state: str, sub: str) -> None:
         self._post(self._write, {"State": (state, _S), "sm.state": (state, _S),
-                                 "diag.state": (state, _S), "AutomaticModeState": (sub, _S),
+                                 "AutomaticModeState": (sub, _S),
                                  "sm.sub": (sub, _S)})
 
     def _on_links(self, links: dict) -> None:
