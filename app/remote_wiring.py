@@ -53,14 +53,25 @@ class RemoteController(QtCore.QObject):
             self.panel.set_failed(str(exc))
             log("error", f"opcua: not serving: {exc}")
             return
+        # these signals come from the server's thread: bound methods of objects living in
+        # this thread are called queued (a lambda would run in the server thread)
         self.server.log.connect(log)
-        self.server.serving.connect(self.panel.set_serving)
-        self.server.serving.connect(lambda ep: log("info", f"opcua: serving {ep} "
-                                                   f"({s.security}); remote control off"))
-        self.server.failed.connect(self.panel.set_failed)
-        self.server.failed.connect(lambda why: log("error", f"opcua: not serving: {why}"))
+        self.server.serving.connect(self._on_serving)
+        self.server.failed.connect(self._on_failed)
         self.server.clients_changed.connect(self.panel.set_clients)
         self.server.begin()
+
+    @QtCore.Slot(str)
+    def _on_serving(self, endpoint: str) -> None:
+        self.panel.set_serving(endpoint)
+        self.console.log_pane.append("info", f"opcua: serving {endpoint} "
+                                     f"({self.console.settings.opcua.security}); remote "
+                                     "control off")
+
+    @QtCore.Slot(str)
+    def _on_failed(self, why: str) -> None:
+        self.panel.set_failed(why)
+        self.console.log_pane.append("error", f"opcua: not serving: {why}")
 
     def _motion_allowed(self) -> str:
         return "" if self.remote else ("remote control is off: the operator has not switched "
