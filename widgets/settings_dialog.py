@@ -65,6 +65,10 @@ class SettingsDialog(QtWidgets.QDialog):
                 w.addItem(str(c), c)
             w.setCurrentIndex(list(info.choices).index(value))
             return w
+        if info.type is bool:
+            w = QtWidgets.QCheckBox()
+            w.setChecked(bool(value))
+            return w
         if info.type is int:
             w = QtWidgets.QSpinBox()
             w.setRange(int(info.minimum if info.minimum is not None else -2**31),
@@ -87,6 +91,8 @@ class SettingsDialog(QtWidgets.QDialog):
         w, info = self.editors[key], self._infos[key]
         if isinstance(w, QtWidgets.QComboBox):
             return w.currentData()
+        if isinstance(w, QtWidgets.QCheckBox):
+            return w.isChecked()
         if isinstance(w, (QtWidgets.QSpinBox, QtWidgets.QDoubleSpinBox)):
             return w.value()
         text = w.text().strip()
@@ -122,6 +128,8 @@ class SettingsDialog(QtWidgets.QDialog):
             v = get_value(d, key)
             if isinstance(w, QtWidgets.QComboBox):
                 w.setCurrentIndex(w.findData(v))
+            elif isinstance(w, QtWidgets.QCheckBox):
+                w.setChecked(v)
             elif isinstance(w, (QtWidgets.QSpinBox, QtWidgets.QDoubleSpinBox)):
                 w.setValue(v)
             else:

@@ -69,8 +69,10 @@ def test_settings_dialog_is_generated_and_validates(qtbot):
     assert "robot.max_speed_mm_s" in dlg.editors and "vision.detector" in dlg.editors
     dlg.editors["robot.port"].setValue(5050)
     dlg.editors["pick.place_position_mm"].setText("400, 200, 0")
+    dlg.editors["opcua.console_server"].click()
     s = dlg.collect()
     assert s.robot.port == 5050 and s.pick.place_position_mm == (400.0, 200.0, 0.0)
+    assert s.opcua.console_server is True                    # a check box for a bool
     dlg.editors["pick.place_position_mm"].setText("400, north")
     with pytest.raises(SettingsError, match="pick.place_position_mm"):
         dlg.collect()
