@@ -144,7 +144,7 @@ class CellServer(QtCore.QObject):
         self.endpoint = endpoint
         self._hand_over = _QtHandOver()
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._stop_event: asyncio.Event | None = None
+        self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
         self._ready = threading.Event()
         self._error: BaseException | None = None
@@ -192,11 +192,10 @@ class CellServer(QtCore.QObject):
         self._on_recipes(self.control.recipes())
         self._on_counters(dict(self.control.counters))
 
-    def stop(self, timeout_s: float = 10.0) -> None:
-        """Close every session and stop the thread (call after ``control.shutdown()``)."""
-        if self._loop is not None and self._stop_event is not None and self._thread \
-                and self._thread.is_alive():
-            self._loop.call_soon_threadsafe(self._stop_event.set)
+    def stop(self, timeout_s: float = 30.0) -> None:
+        """Close every session and stop the thread (call after ``control.shutdown()``);
+        also while the server is still starting (it stops once started)."""
+        self._stopping.set()
         if self._thread is not None:
             self._thread.join(timeout_s)
             self._thread = None
@@ -217,8 +216,9 @@ class CellServer(QtCore.QObject):
 
     async def _serve(self) -> None:
         self._loop = asyncio.get_running_loop()
-        self._stop_event = asyncio.Event()
         server = await self._build()
+        if self._stopping.is_set():
+            return
         async with server:
             self._server = server
             if self._port == 0:
@@ -227,7 +227,8 @@ class CellServer(QtCore.QObject):
             self._ready.set()
             self.serving.emit(self.endpoint)
             watch = asyncio.create_task(self._watch_sessions())
-            await self._stop_event.wait()
+            while not self._stopping.is_set():  # set from the Qt thread by stop()
+                await asyncio.sleep(0.1)
             watch.cancel()
 
     async def _build(self) -> Server:
