@@ -42,7 +42,7 @@ class CellProcess:
 
     @classmethod
     def start(cls, *args: str, env: dict | None = None, log_path: str | os.PathLike | None = None,
-              timeout_s: float = 90.0, nice: int = 0) -> CellProcess:
+              timeout_s: float = 90.0) -> CellProcess:
         """Start ``gripsight serve ARGS`` and wait for its ready line."""
         if log_path is None:
             fd, name = tempfile.mkstemp(prefix="gripsight-serve-", suffix=".log")
@@ -53,8 +53,7 @@ class CellProcess:
         full_env = dict(os.environ if env is None else env, PYTHONUNBUFFERED="1")
         with open(path, "ab") as log:
             popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=log, env=full_env, close_fds=True,
-                                     preexec_fn=(lambda: os.nice(nice)) if nice else None)
+                                     stderr=log, env=full_env, close_fds=True)
         try:
             ready = json.loads(SimProcess._read_ready(popen, timeout_s))
         except Exception as exc:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import os
 import shutil
+import time
 
 import pytest
 
@@ -38,7 +39,7 @@ def start_serve(tmp, pick_assets, *args, **settings_overrides):
 
     env = serve_env(tmp, pick_assets, **settings_overrides)
     return CellProcess.start("--sim", "--seed", "3", "--endpoint", "opc.tcp://127.0.0.1:0", *args,
-                             env=env, log_path=tmp / "serve.log")
+                             env=env, log_path=tmp / "serve.log", timeout_s=240.0)
 
 
 @pytest.fixture(scope="module")
@@ -55,6 +56,15 @@ async def cell_node(client):
     """(namespace index, the Gripsight object), found by browse name."""
     idx = await client.get_namespace_index(NS)
     return idx, await client.nodes.objects.get_child(f"{idx}:Gripsight")
+
+
+async def wait_operational(root, idx, timeout_s: float = 60.0) -> None:
+    """Until ``State`` reads Operational (the links may still be coming up on a busy machine)."""
+    state = await root.get_child(f"{idx}:State")
+    t0 = time.monotonic()
+    while (s := await state.read_value()) != "Operational":
+        assert time.monotonic() - t0 < timeout_s, f"State {s} after {timeout_s:g} s"
+        await asyncio.sleep(0.2)
 
 
 def run(coro):

@@ -14,7 +14,7 @@ from asyncua import Client, ua
 from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 
 from app.cli import main
-from tests.cell.conftest import CLIENT_KW, cell_node, run, start_serve
+from tests.cell.conftest import CLIENT_KW, cell_node, run, start_serve, wait_operational
 
 USER, PASSWORD = "line1", "correct horse 42"
 
@@ -69,7 +69,6 @@ def test_secured_server_reads_for_anonymous_refuses_wrong_passwords_serves_users
         assert cell.ready["security"] == "Basic256Sha256"
         assert (tmp_path / "data" / "opcua" / "server_cert.der").is_file()  # made on start
         url = f"opc.tcp://127.0.0.1:{urlparse(cell.endpoint).port}"
-        flange = cell.sim.truth()["flange"]
 
         async def go():
             plain = Client(url, **CLIENT_KW)       # no SignAndEncrypt: no endpoint for it
@@ -78,7 +77,8 @@ def test_secured_server_reads_for_anonymous_refuses_wrong_passwords_serves_users
                     pass
             async with await _client(url, tmp_path) as anon:
                 idx, root = await cell_node(anon)
-                assert await (await root.get_child(f"{idx}:State")).read_value() == "Operational"
+                await wait_operational(root, idx)              # anonymous may read
+                flange = cell.sim.truth()["flange"]
                 with pytest.raises(ua.uaerrors.BadUserAccessDenied):
                     await root.call_method(f"{idx}:Pick", "yellow_clip", 420.0, 230.0, 0.0)
             with pytest.raises(ua.UaStatusCodeError):
@@ -90,7 +90,8 @@ def test_secured_server_reads_for_anonymous_refuses_wrong_passwords_serves_users
                 assert found
                 with pytest.raises(ua.uaerrors.BadInvalidArgument):  # the call gets through
                     await root.call_method(f"{idx}:Pick", "yellow_clip", math.inf, 0.0, 0.0)
-        run(go())
+            return flange
+        flange = run(go())
         assert cell.sim.truth()["flange"] == flange   # nothing moved
         assert "session of 'line1' refused" in cell.log()
     finally:

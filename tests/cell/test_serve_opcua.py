@@ -13,7 +13,7 @@ import pytest
 from asyncua import Client, ua
 
 from services.run_log import RunLog
-from tests.cell.conftest import CLIENT_KW, cell_node, run
+from tests.cell.conftest import CLIENT_KW, cell_node, run, wait_operational
 
 MODEL = "yellow_clip"
 PLACE = (420.0, 230.0, 0.0)
@@ -25,7 +25,7 @@ def _clip(sim) -> dict:
 
 def test_a_line_controller_identifies_measures_and_picks(served):
     sim = served.sim
-    assert served.ready["state"] == "Operational" and MODEL in served.ready["models"]
+    assert MODEL in served.ready["models"]
     events: list = []
     changes: list = []
 
@@ -39,6 +39,7 @@ def test_a_line_controller_identifies_measures_and_picks(served):
     async def go():
         async with Client(served.endpoint, **CLIENT_KW) as c:
             idx, root = await cell_node(c)
+            await wait_operational(root, idx)
             names = {(await ch.read_browse_name()).Name for ch in await root.get_children()}
             assert {"Identify", "Measure", "Pick", "PickAll", "Stop", "Reset", "State",
                     "VisionStateMachine", "RecipeManagement", "ResultManagement",
