@@ -14,11 +14,6 @@ from __future__ import annotations
 
 from PySide6 import QtCore
 
-from services.cell.control import CellControl
-from services.cell.opcua_server import CellServer, ServerConfigError
-from services.paths import data_dir
-from widgets.remote_panel import RemotePanel
-
 __all__ = ["RemoteController", "attach_remote"]
 
 
@@ -26,6 +21,12 @@ class RemoteController(QtCore.QObject):
     """The console's OPC UA server, its remote switch and its panel."""
 
     def __init__(self, console, *, parent: QtCore.QObject | None = None) -> None:
+        # imported here: a console without the server never loads asyncua
+        from services.cell.control import CellControl
+        from services.cell.opcua_server import CellServer, ServerConfigError
+        from services.paths import data_dir
+        from widgets.remote_panel import RemotePanel
+
         super().__init__(parent if parent is not None else console)
         s = console.settings.opcua
         self.console = console
