@@ -9,7 +9,8 @@ commands and their refusals, in the cell's Qt thread.
 The states follow OPC 40100-1 (Machine Vision)'s vision state machine: Preoperational
 (a link, the camera or the calibration is not there yet), Operational (with the
 automatic-mode sub-states Ready and SingleExecution), Halted (after Stop, until
-Reset) and Error (a device link was lost, until Reset with the links back).
+Reset) and Error (a device link was lost during a cycle, until Reset with the links
+back; lost while idle, the cell is Preoperational until the link is back).
 
 A motion command (Measure, Pick) runs only when the console allows it
 (``motion_allowed``: the operator switched to remote; the headless service always
@@ -161,6 +162,7 @@ class CellControl(QtCore.QObject):
         self._state = ("", "")
         self._links: dict = {}
         self._recipes: list = []
+        self._failed_at: float | None = None
         self._shut = False
         sequence.finished.connect(self._on_finished)
         vision.identified.connect(self._on_vision)
@@ -228,10 +230,16 @@ class CellControl(QtCore.QObject):
                          f"(camera {links['camera']})")
 
     def _on_lost(self, name: str, why: str) -> None:
+        """A link lost during a cycle is Error (until Reset); lost while idle, the cell is
+        Preoperational until the link is back, without a Reset."""
         if self._shut:
             return
-        if not self._error:
-            self._error = f"{name} link lost: {why}"
+        # the sequence hears the loss first (it connected first) and has already ended
+        # the cycle when this runs: a failure within the last second is that cycle
+        interrupted = self.sequence.running or (
+            self._failed_at is not None and time.monotonic() - self._failed_at < 1.0)
+        if interrupted and not self._error:
+            self._error = f"{name} link lost during a cycle: {why}"
             self.log.emit("error", f"cell: {self._error}")
         self._poll()
 
@@ -402,6 +410,7 @@ class CellControl(QtCore.QObject):
                 fut.set_result(res)
 
     def _on_finished(self, res) -> None:
+        self._failed_at = time.monotonic() if res.result == "failed" else None
         result = CellResult.from_pick(res)
         if res.kind == "pick":
             self.counters["Picks"] += 1
