@@ -19,15 +19,16 @@ The sections of :class:`Console` follow this order (the camera is started by
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
 
 from PySide6 import QtCore
 
 from app.calibration_wiring import attach_calibration
 from app.pick_wiring import attach_pick
+from app.remote_wiring import attach_remote
 from app.vision_wiring import attach_vision
 from services.about import device_lines, versions
 from services.camera.worker import start_capture, stop_capture
+from services.endpoints import Endpoints, needs_sim, resolve_endpoints
 from services.geometry import Pose
 from services.links import make_gripper_link, make_robot_link
 from services.settings import Settings, settings_path
@@ -39,39 +40,6 @@ from widgets.stop_key import STOP_KEY_TEXT, StopKey
 log = logging.getLogger("gripsight")
 
 __all__ = ["Console", "Endpoints", "resolve_endpoints", "start_sim", "needs_sim"]
-
-
-@dataclass(frozen=True)
-class Endpoints:
-    """Where the console's three devices are."""
-
-    camera: str           # a source spec: index, URL, file or folder
-    robot: tuple[str, int] | None
-    gripper: str | None   # serial device name
-
-
-def resolve_endpoints(settings: Settings, sim=None) -> Endpoints:
-    """Settings name the hardware; what they leave to the simulator, ``sim`` provides."""
-    cam = settings.camera.source
-    if cam == "sim":
-        if sim is None:
-            raise ValueError("camera source is 'sim' but no simulated cell is running")
-        cam = sim.camera_url
-    robot: tuple[str, int] | None
-    if settings.robot.port:
-        robot = (settings.robot.host, settings.robot.port)
-    elif sim is not None:
-        robot = tuple(sim.robot_address)
-    else:
-        robot = None
-    gripper = settings.gripper.port or (sim.gripper_port if sim is not None else None)
-    return Endpoints(cam, robot, gripper)
-
-
-def needs_sim(settings: Settings) -> bool:
-    """True when any device is left to the simulated cell."""
-    return (settings.camera.source == "sim" or not settings.robot.port
-            or not settings.gripper.port)
 
 
 class Console(QtCore.QObject):
@@ -134,6 +102,7 @@ class Console(QtCore.QObject):
         self.vision = attach_vision(self)
         self.pick = attach_pick(self)
         self.calibration = attach_calibration(self)
+        self.remote = attach_remote(self)
 
         # [Esc] stops like the STOP button, from any window; [About]; the window's layout
         self.stop_key = StopKey(parent=self)
@@ -184,6 +153,8 @@ class Console(QtCore.QObject):
         self.window.save_layout(self.layout_store)
         if self._capture is not None:
             self._capture[1].frame_ready.disconnect(self._pull_frame)
+        if self.remote is not None:
+            self.remote.shutdown()
         self.calibration.shutdown()
         self.pick.shutdown()
         self.vision.shutdown()

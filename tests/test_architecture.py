@@ -44,8 +44,8 @@ def _defined(path: Path) -> set[str]:
 def test_app_holds_only_the_cli_the_composition_root_wiring_and_command_modules():
     """``app/`` only wires: each module is the CLI table, a command module of that
     table (it defines its arguments and its run), the composition root, or a
-    ``*_wiring`` module that builds views (it imports widgets). Computation lives in
-    ``services``."""
+    ``*_wiring`` module that builds views (it imports widgets) or devices (it imports
+    the link factories: the headless cell's wiring). Computation lives in ``services``."""
     from app.cli import COMMANDS
 
     commands = {mod.split(".")[1]: name for name, (mod, _) in COMMANDS.items()
@@ -62,8 +62,8 @@ def test_app_holds_only_the_cli_the_composition_root_wiring_and_command_modules(
                     n.startswith("run_") for n in names)):
                 bad[stem] = "a command module without add_arguments/run"
         elif stem == "composition" or stem.endswith("_wiring"):
-            if not any(m.startswith("widgets") for m in _imports(path)):
-                bad[stem] = "a wiring module that builds no view"
+            if not any(m.startswith(("widgets", "services.links")) for m in _imports(path)):
+                bad[stem] = "a wiring module that builds no view and no device"
         else:
             bad[stem] = "neither a command, the composition root nor a wiring module"
     assert not bad, f"app/ only wires and commands; move computation to services: {bad}"
