@@ -304,8 +304,8 @@ def _object(truth: dict, name: str) -> dict | None:
 
 
 def run_cycles(cell: HeadlessCell, model, *, cycles: int, seed: int, place_mm=None,
-               run_log=None, on_cycle=None) -> list[CycleReport]:
-    """``cycles`` pick-and-place cycles, each on a new scene ``seed + i``."""
+               run_log=None, on_cycle=None, layout: str = "paper") -> list[CycleReport]:
+    """``cycles`` pick-and-place cycles, each on a new scene ``seed + i`` of ``layout``."""
     from services.geometry import Pose
 
     sim, s = cell.sim, cell.settings
@@ -317,7 +317,7 @@ def run_cycles(cell: HeadlessCell, model, *, cycles: int, seed: int, place_mm=No
         truth = sim.truth()
         if Pose(*truth["flange"]).distance_to(home) > 0.5 or truth["moving"]:
             sim.control("home")  # set-up after a failed cycle, not a robot command
-        sim.control("scene", seed=scene_seed)
+        sim.control("scene", seed=scene_seed, layout=layout)
         before = _object(sim.truth(), model.name)
         res = cell.run_cycle(model, place_mm=place)
         if run_log is not None:
@@ -353,7 +353,13 @@ def summarise(reports: list[CycleReport]) -> dict:
             if r.result.held and r.result.held_opening_mm is not None
             and r.extra.get("true_width_mm") is not None]
     failures: dict[str, int] = {}
+    baselines: dict[str, int] = {}
     for r in reports:
+        vp = r.result.view_plan
+        if vp is not None:
+            key = ("re-centred, " if vp.recentre is not None else "") + \
+                f"{vp.baseline_mm:.0f} mm at {vp.direction_deg:+.0f} deg"
+            baselines[key] = baselines.get(key, 0) + 1
         if not r.placed:
             key = r.result.failed_step or "placed too far"
             failures[key] = failures.get(key, 0) + 1
@@ -366,7 +372,8 @@ def summarise(reports: list[CycleReport]) -> dict:
             "worst_position_error_mm": round(float(np.max(pos)), 3) if pos else None,
             "median_opening_over_width_mm": round(statistics.median(wide), 2) if wide else None,
             "worst_opening_over_width_mm": round(max(wide), 2) if wide else None,
-            "failures_by_step": failures}
+            "failures_by_step": failures,
+            "baselines_chosen": dict(sorted(baselines.items(), key=lambda kv: -kv[1]))}
 
 
 # -------------------------------------------------------------------------------- CLI
@@ -389,6 +396,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="scene seed of the first cycle (cycle i uses seed + i; default: "
                         "settings sim.seed)")
     p.add_argument("--cycles", type=int, default=1, help="cycles to run, each on a new scene")
+    p.add_argument("--scene", choices=("paper", "border", "yellow4"), default="paper",
+                   help="simulated scene layout: the paper's scene, the same with the target "
+                        "near the image border (side or corner by seed), or four yellow clips "
+                        "and the white clip")
     p.add_argument("--settings", type=Path, default=None,
                    help="settings file (default: the user's config directory)")
 
@@ -429,12 +440,12 @@ def run(args: argparse.Namespace) -> int:
     if args.gripper:
         settings = with_value(settings, "gripper.kind", args.gripper)
     return pick_on_sim(settings, args.model, place=args.place, seed=args.seed,
-                       cycles=args.cycles, as_json=args.json)
+                       cycles=args.cycles, as_json=args.json, layout=args.scene)
 
 
 def pick_on_sim(settings, model_name: str, *, place=None, seed=None, cycles: int = 1,
                 as_json: bool = False, out=None, teach_turn_deg: float = 0.0,
-                teach_margin: float | None = None) -> int:
+                teach_margin: float | None = None, layout: str = "paper") -> int:
     """Start a simulated cell and run ``cycles`` pick-and-place cycles; print the result.
 
     A model not in the library is taught first (:func:`teach_from_sim`, with
@@ -492,7 +503,7 @@ def pick_on_sim(settings, model_name: str, *, place=None, seed=None, cycles: int
                 print(msg, file=out, flush=True)
         t0 = time.monotonic()
         reports = run_cycles(cell, model, cycles=cycles, seed=seed, place_mm=place,
-                             run_log=RunLog(),
+                             run_log=RunLog(), layout=layout,
                              on_cycle=None if as_json else _print_cycle)
         wall = time.monotonic() - t0
     finally:

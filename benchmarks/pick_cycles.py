@@ -34,6 +34,8 @@ def main(argv=None) -> int:
     ap.add_argument("--model", default="yellow_clip")
     ap.add_argument("--data-dir", type=Path, default=None)
     ap.add_argument("--json", type=Path, default=None, help="also write every cycle here")
+    ap.add_argument("--scene", choices=("paper", "border", "yellow4"), default="paper",
+                    help="scene layout of the simulated cell")
     ap.add_argument("--teach-turn", type=float, default=0.0, metavar="DEG",
                     help="teach with the object turned this far from the image axes")
     ap.add_argument("--teach-margin", type=float, default=None, metavar="FRACTION",
@@ -59,7 +61,8 @@ def main(argv=None) -> int:
     buf = io.StringIO()
     t0 = time.monotonic()
     code = pick_on_sim(settings, args.model, seed=args.seed, cycles=args.cycles, as_json=True,
-                       out=buf, teach_turn_deg=args.teach_turn, teach_margin=args.teach_margin)
+                       out=buf, teach_turn_deg=args.teach_turn, teach_margin=args.teach_margin,
+                       layout=args.scene)
     wall = time.monotonic() - t0
     doc = json.loads(buf.getvalue()) if buf.getvalue().strip() else None
     if doc is None:
@@ -85,8 +88,8 @@ def main(argv=None) -> int:
           f"{s['worst_position_error_mm']} mm")
     print(f"fingers' opening on the held object beyond its true width: median "
           f"{s['median_opening_over_width_mm']} mm, worst {s['worst_opening_over_width_mm']} mm")
-    if s["failures_by_step"]:
-        print(f"failures by step: {s['failures_by_step']}")
+    print(f"failures by step: {s['failures_by_step'] or 'none'}")
+    print(f"baselines chosen: {s['baselines_chosen']}")
     if tmp is not None:
         tmp.cleanup()
     return 0

@@ -139,6 +139,18 @@ class PickSettings:
     on_stop: str = _f("hold", "", "What the gripper does on Stop", choices=("hold", "open"))
     step_timeout_s: float = _f(30.0, "s", "Longest time one pick step may take", minimum=1.0,
                                maximum=600.0)
+    view2_plan: str = _f("planned", "", "Second view: 'planned' from view 1 (baseline "
+                         "direction and a first re-centring move chosen so that the object "
+                         "stays in the image) or 'fixed' (the paper's move, +D along camera x)",
+                         choices=("planned", "fixed"))
+    view_margin_px: float = _f(20.0, "px", "The object's outline stays this far inside the "
+                               "image in both views", minimum=0.0, maximum=200.0)
+    max_depth_sigma_mm: float = _f(4.0, "mm", "No baseline is chosen whose expected depth "
+                                   "error (1 sigma, from +-0.5 px on both centres) is larger",
+                                   minimum=0.1, maximum=100.0)
+    max_object_height_mm: float = _f(50.0, "mm", "Tallest object the view planner allows for "
+                                     "(the object's top lies between the table and this)",
+                                     minimum=1.0, maximum=300.0)
 
 
 @dataclass(frozen=True)

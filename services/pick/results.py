@@ -178,6 +178,14 @@ class PickResult:
         (seconds since the grip started, force N) during the grip.
     place_mm : (3,) tuple or None
     steps : tuple of StepRecord
+    view_plan : services.pick.view_plan.ViewPlan or None
+        Where the camera went for the two views (re-centring, baseline, expected depth
+        sigma).
+    slot : int or None
+        The place pattern's slot the object was put in (None: not placed, or no
+        pattern).
+    place_pattern : str
+        The pattern the slot belongs to (``PlacePattern.key``), "" without one.
     """
 
     kind: str
@@ -196,6 +204,9 @@ class PickResult:
     place_mm: tuple[float, float, float] | None = None
     steps: tuple[StepRecord, ...] = field(default=(), repr=False)
     held_opening_mm: float | None = None
+    view_plan: object = None
+    slot: int | None = None
+    place_pattern: str = ""
 
     @property
     def success(self) -> bool:
@@ -213,6 +224,8 @@ class PickResult:
                 "held_opening_mm": _r(self.held_opening_mm, 2),
                 "force_samples": [[_r(t), _r(f, 2)] for t, f in self.force_samples],
                 "place_mm": None if self.place_mm is None else list(self.place_mm),
+                "view_plan": None if self.view_plan is None else self.view_plan.to_dict(),
+                "slot": self.slot, "place_pattern": self.place_pattern,
                 "steps": [s.to_dict() for s in self.steps]}
 
     def to_row(self) -> dict:
@@ -228,6 +241,7 @@ class PickResult:
         details = {"steps": [s.to_dict() for s in self.steps],
                    "measurement": None if m is None else m.to_dict(),
                    "plan": None if self.plan is None else self.plan.to_dict(),
+                   "view_plan": None if self.view_plan is None else self.view_plan.to_dict(),
                    "force_samples": [[_r(t), _r(f, 2)] for t, f in self.force_samples]}
         return {
             "started_at": self.started_at, "kind": self.kind, "model": self.model,

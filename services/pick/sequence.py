@@ -1,8 +1,15 @@
 """The pick-and-place sequence: a state machine over the robot and gripper links.
 
-    [pick(model)] --> identify 1 --> move D --> identify 2 --> locate --> open --> approach
-        --> descend --> grip --> lift --> transfer --> place --> release --> retreat --> home
-    [measure(model)] --> identify 1 --> move D --> identify 2 --> locate --> return
+    [pick(model)] --> identify 1 --> plan views --> re-centre --> move D --> identify 2
+        --> locate --> open --> approach --> descend --> grip --> lift --> transfer --> place
+        --> release --> retreat --> home
+    [measure(model)] --> identify 1 --> plan views --> re-centre --> move D --> identify 2
+        --> locate --> return
+
+"plan views" chooses view 2 (and, where needed, a first re-centring move) from view 1's
+detection so that the object stays in the image (:mod:`services.pick.view_plan`); it
+fails, before anything moves, when no plan does. "re-centre" moves only when the plan
+says so, and then takes view 1 again there.
 
 Nothing here blocks the GUI thread: every step starts a command on a link (or waits for
 the vision worker's next result) and the next step starts from that command's signal.
@@ -44,7 +51,6 @@ from services.pick.plan import (
     epipolar_segment,
     image_direction_on_plane,
     plan_pick,
-    second_view_pose,
     short_axis_image_direction,
 )
 from services.pick.results import (
@@ -56,6 +62,7 @@ from services.pick.results import (
     StepRecord,
     ViewRecord,
 )
+from services.pick.view_plan import fixed_views, plan_views
 from services.robot.safety import UnsafeTarget
 from services.settings import Settings
 from services.vision.refine import refine_detection
@@ -63,9 +70,11 @@ from services.vision.stereo import DegenerateGeometry, locate_binocular, triangu
 
 __all__ = ["PickSequence", "PICK_STEPS", "MEASURE_STEPS", "DEFAULT_SETTLE_S"]
 
-PICK_STEPS = ("identify 1", "move D", "identify 2", "locate", "open", "approach", "descend",
-              "grip", "lift", "transfer", "place", "release", "retreat", "home")
-MEASURE_STEPS = ("identify 1", "move D", "identify 2", "locate", "return")
+PICK_STEPS = ("identify 1", "plan views", "re-centre", "move D", "identify 2", "locate", "open",
+              "approach", "descend", "grip", "lift", "transfer", "place", "release", "retreat",
+              "home")
+MEASURE_STEPS = ("identify 1", "plan views", "re-centre", "move D", "identify 2", "locate",
+                 "return")
 #: A view's frame is taken at least this long after the robot reported motion done, s.
 DEFAULT_SETTLE_S = 0.12
 #: A reached pose farther than this from its target means the motion did not finish.
@@ -191,12 +200,14 @@ class PickSequence(QtCore.QObject):
         """Seconds since the running cycle started (0 when idle)."""
         return time.monotonic() - self._t0 if self._running else 0.0
 
-    def pick(self, model, *, place_mm=None) -> bool:
+    def pick(self, model, *, place_mm=None, nearest: bool = False) -> bool:
         """Start a pick-and-place of ``model`` (a taught Model). False if one is running.
 
         ``place_mm`` overrides ``settings.pick.place_position_mm`` (x, y, surface z).
+        With ``nearest``, of several instances in view 1 the one nearest the image
+        centre is taken (pick all), else the strongest.
         """
-        return self._start("pick", PICK_STEPS, model, place_mm)
+        return self._start("pick", PICK_STEPS, model, place_mm, nearest=nearest)
 
     def measure(self, model) -> bool:
         """Steps 1-3 only (two views, 3-D position), then back to view 1's pose."""
@@ -234,7 +245,9 @@ class PickSequence(QtCore.QObject):
         self._kind = ""
         self._place = None
         self._records: list[StepRecord] = []
-        self._pose1 = self._pose2 = None
+        self._pose0 = self._pose1 = self._pose2 = None
+        self._views = None
+        self._nearest = False
         self._t_settled = 0.0
         self._view1 = self._view2 = None
         self._det1 = None
@@ -250,13 +263,15 @@ class PickSequence(QtCore.QObject):
         self._forces: list[tuple[float, float]] = []
         self._started_at = ""
 
-    def _start(self, kind: str, steps: tuple[str, ...], model, place_mm) -> bool:
+    def _start(self, kind: str, steps: tuple[str, ...], model, place_mm, *,
+               nearest: bool = False) -> bool:
         if self._running:
             self.log.emit("warning", f"pick: a {self._kind} of {self._model_name!r} is running "
                           f"('{self._step}'); {kind} of {getattr(model, 'name', model)!r} "
                           "not started")
             return False
         self._reset_cycle()
+        self._nearest = bool(nearest)
         self._running = True
         self._kind, self._steps = kind, steps
         self._model, self._model_name = model, str(getattr(model, "name", model))
@@ -304,7 +319,7 @@ class PickSequence(QtCore.QObject):
         self._step_t0 = now
         self._step_timer.start(round(self.settings.pick.step_timeout_s * 1000))
         self.step_started.emit(self._step)
-        getattr(self, "_do_" + self._step.replace(" ", "_"))()
+        getattr(self, "_do_" + self._step.replace(" ", "_").replace("-", "_"))()
 
     def _halt_timers(self) -> None:
         self._step_timer.stop()
@@ -338,7 +353,8 @@ class PickSequence(QtCore.QObject):
                          failed_step, error, self._measurement, self._plan, self._grip_force
                          if self._kind == "pick" else None, self._held_force, self._held,
                          tuple(self._forces), self._place if self._kind == "pick" else None,
-                         tuple(self._records), held_opening_mm=self._held_opening)
+                         tuple(self._records), held_opening_mm=self._held_opening,
+                         view_plan=self._views)
         if result == SUCCESS:
             self.log.emit("info", f"pick: {self._kind} of {self._model_name!r} done in "
                           f"{res.cycle_time_s:.2f} s")
@@ -487,27 +503,105 @@ class PickSequence(QtCore.QObject):
             if not ok:
                 self._fail(self._not_found(self._model_name, dets, "view 1"))
                 return
-            det = self._refined(result, max(ok, key=lambda d: (d.inliers, d.colour_score or 0.0)))
+            if self._nearest:
+                c = (result.frame.image.shape[1] - 1) / 2, (result.frame.image.shape[0] - 1) / 2
+                chosen = min(ok, key=lambda d: math.hypot(d.centre[0] - c[0], d.centre[1] - c[1]))
+            else:
+                chosen = max(ok, key=lambda d: (d.inliers, d.colour_score or 0.0))
+            det = self._refined(result, chosen)
+            self._pose0 = self._pose1
             self._det1 = det
             self._view1 = self._view_record(self._pose1, result, det, self._t_settled, len(ok))
             self.view_identified.emit("view 1", self._view1)
+            which = "the nearest to the image centre" if self._nearest else "the strongest"
             self._advance(f"centre ({det.centre[0]:.1f}, {det.centre[1]:.1f}) px, {det.detail}"
-                          + (f"; {len(ok)} instances, the strongest taken" if len(ok) > 1
-                             else ""))
+                          + (f"; {len(ok)} instances, {which} taken" if len(ok) > 1 else ""))
         self._read_pose(first)
 
-    def _do_move_D(self) -> None:  # noqa: N802 (the paper's D)
-        d = self.settings.pick.baseline_mm
+    def _plan_views(self, *, allow_recentre: bool):
+        """The view plan from the current view 1 (raises ViewPlanError / PlanError)."""
+        s, cal = self.settings, self.calibration
+        p = s.pick
+        if p.view2_plan == "fixed":
+            return fixed_views(self._pose1, T_flange_cam=cal.T_flange_cam,
+                               baseline_mm=p.baseline_mm)
+        det = self._det1
+        outline = det.corners if det.corners is not None else np.asarray(det.centre)[None]
+        return plan_views(outline, det.centre, self._pose1, intrinsics=cal.intrinsics,
+                          T_flange_cam=cal.T_flange_cam, baseline_mm=p.baseline_mm,
+                          max_object_height_mm=p.max_object_height_mm,
+                          margin_px=p.view_margin_px, max_depth_sigma_mm=p.max_depth_sigma_mm,
+                          robot_settings=s.robot, speed_mm_s=self._speed(),
+                          allow_recentre=allow_recentre)
+
+    def _do_plan_views(self) -> None:
         try:
-            target = second_view_pose(self._pose1, self.calibration.T_flange_cam, baseline_mm=d)
-        except (ValueError, DegenerateGeometry) as exc:
-            self._fail(f"no second view: {exc}", stop_robot=False)
+            self._views = self._plan_views(allow_recentre=True)
+        except (PlanError, ValueError, DegenerateGeometry) as exc:
+            self._fail(f"{exc}; the robot was not moved", stop_robot=False)
             return
+        self._advance(self._views.describe())
+
+    def _do_re_centre(self) -> None:
+        plan = self._views
+        if plan.recentre is None:
+            self._advance("not needed")
+            return
+        cal = self.calibration
+        pose_from, det_from = self._pose1, self._det1
+
+        def reached(pose: Pose, t_done: float) -> None:
+            self._t_settled = t_done
+            self._wait_view(t_done + self.settle_s, lambda r, d: seen(pose, r, d))
+
+        def seen(pose: Pose, result, dets) -> None:
+            self._read_pose(self._guard(lambda again: still(pose, again, result, dets)))
+
+        def still(pose: Pose, again: Pose, result, dets) -> None:
+            if again.distance_to(pose) > STILL_TOLERANCE_MM:
+                self._fail("the robot moved while view 1 was taken again after re-centring")
+                return
+            ok = [d for d in dets if d.accepted]
+            if not ok:
+                self._fail(self._not_found(self._model_name, dets, "view 1 after re-centring"))
+                return
+            x = cal.T_flange_cam
+            try:
+                seg = epipolar_segment(det_from.centre, intrinsics=cal.intrinsics,
+                                       T_base_cam1=pose_to_matrix(pose_from) @ x,
+                                       T_base_cam2=pose_to_matrix(pose) @ x,
+                                       z_range_mm=SEARCH_Z_MM)
+                det, _dist = choose_consistent(ok, seg)
+            except PlanError as exc:
+                self._fail(f"after re-centring: {exc}")
+                return
+            det = self._refined(result, det)
+            self._pose1, self._det1 = pose, det
+            self._view1 = self._view_record(pose, result, det, self._t_settled, len(ok))
+            self.view_identified.emit("view 1", self._view1)
+            try:
+                self._views = self._plan_views(allow_recentre=False)
+            except (PlanError, ValueError, DegenerateGeometry) as exc:
+                self._fail(f"after re-centring: {exc}")
+                return
+            self._advance(f"camera moved by ({plan.recentre_camera_mm[0]:.1f}, "
+                          f"{plan.recentre_camera_mm[1]:.1f}) mm; view 1 again: centre "
+                          f"({det.centre[0]:.1f}, {det.centre[1]:.1f}) px; "
+                          f"{self._views.describe()}")
+        self._move(plan.recentre, reached)
+
+    def _do_move_D(self) -> None:  # noqa: N802 (the paper's D)
+        plan = self._views
+        if plan.along_camera_x:
+            what = f"camera moved {plan.baseline_mm:g} mm along its x axis"
+        else:
+            what = (f"camera moved {plan.baseline_mm:.1f} mm at {plan.direction_deg:+.0f} deg "
+                    "in the image plane")
 
         def reached(pose: Pose, t_done: float) -> None:
             self._pose2, self._t_settled = pose, t_done
-            self._advance(f"camera moved {d:g} mm along its x axis")
-        self._move(target, reached)
+            self._advance(what)
+        self._move(plan.view2, reached)
 
     def _do_identify_2(self) -> None:
         t_ref = self._t_settled
@@ -547,11 +641,15 @@ class PickSequence(QtCore.QObject):
             self._fail(f"no 3-D position: {exc}", stop_robot=False)
             return
         bino, bino_err = None, ""
-        try:
-            bino = locate_binocular(c1, c2, intrinsics=cal.intrinsics,
-                                    baseline_mm=s.pick.baseline_mm, T_base_cam1=t1)
-        except (DegenerateGeometry, ValueError) as exc:
-            bino_err = str(exc)
+        if not self._views.along_camera_x:
+            bino_err = ("the paper's eqs. (2)-(4) need a move along camera x; the planned "
+                        f"baseline ran at {self._views.direction_deg:+.0f} deg")
+        else:
+            try:
+                bino = locate_binocular(c1, c2, intrinsics=cal.intrinsics,
+                                        baseline_mm=self._views.baseline_mm, T_base_cam1=t1)
+            except (DegenerateGeometry, ValueError) as exc:
+                bino_err = str(exc)
         short = None
         try:
             direction = short_axis_image_direction(self._det1, self._crop_shape,
@@ -604,7 +702,7 @@ class PickSequence(QtCore.QObject):
     _do_approach = _do_descend = _do_transfer = _do_place = _do_retreat = _do_home = _do_move
 
     def _do_return(self) -> None:
-        self._move(self._pose1, lambda pose, _t: self._advance("back at view 1"))
+        self._move(self._pose0, lambda pose, _t: self._advance("back at view 1"))
 
     def _do_grip(self) -> None:
         force = self._grip_force

@@ -167,9 +167,10 @@ class Cell:
 
     # --- test set-up -------------------------------------------------------------------
 
-    def new_scene(self, seed: int, *, n_distractors: int = 3) -> None:
-        """Re-randomise the objects; the gripper is reset open and empty; mode is kept."""
-        world = World.random(seed, n_distractors=n_distractors)
+    def new_scene(self, seed: int, *, n_distractors: int = 3, layout: str = "paper") -> None:
+        """Re-randomise the objects (``World.random``'s ``layout``); the gripper is reset
+        open and empty; mode is kept."""
+        world = World.random(seed, n_distractors=n_distractors, layout=layout)
         with self.lock:
             world.set_flange(self.world.T_base_flange)
             world.set_mode(self.world.mode)

@@ -66,7 +66,10 @@ def _scene(cell, req):
     seed = _int(req, "seed")
     if seed < 0:
         raise _Refused(f"'seed' must be >= 0, got {seed}")
-    cell.new_scene(seed, n_distractors=_int(req, "n_distractors", default=3))
+    layout = req.get("layout", "paper")
+    if not isinstance(layout, str):
+        raise _Refused(f"'layout' must be a string, got {layout!r}")
+    cell.new_scene(seed, n_distractors=_int(req, "n_distractors", default=3), layout=layout)
     return {}
 
 

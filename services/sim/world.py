@@ -64,6 +64,15 @@ VIEW_MARGIN_PX = 15.0
 MIN_GAP_MM = 10.0
 
 MODES = ("objects", "calibration")
+#: Scene layouts of ``World.random``: the paper's scene; the same with the yellow clip
+#: near the image border of the home view (side or corner by seed); four yellow clips
+#: and the white clip (no distractors).
+LAYOUTS = ("paper", "border", "yellow4")
+#: In the "border" layout the yellow clip's outline comes this close to the border(s).
+BORDER_BAND_PX = (VIEW_MARGIN_PX, 60.0)
+#: The borders of the "border" layout, chosen by ``seed % 8``.
+BORDER_SIDES = ("left", "right", "top", "bottom", "top left", "top right", "bottom left",
+                "bottom right")
 _WORLD_IDS = itertools.count(1)
 
 
@@ -278,6 +287,37 @@ def _in_home_view(corners: np.ndarray, intr: CameraIntrinsics, t_cam_base: np.nd
     return ok.all(axis=1)
 
 
+def _image_extent(corners: np.ndarray, intr: CameraIntrinsics,
+                  t_cam_base: np.ndarray) -> np.ndarray:
+    """(K, 4) min u, max u, min v, max v of each (K, 8, 3) box in the distorted image."""
+    pc = corners @ t_cam_base[:3, :3].T + t_cam_base[:3, 3]
+    zc = np.maximum(pc[..., 2], 1e-9)
+    x, y = pc[..., 0] / zc, pc[..., 1] / zc
+    k = list(intr.dist) + [0.0] * 5
+    r2 = x * x + y * y
+    radial = 1 + k[0] * r2 + k[1] * r2 * r2 + k[4] * r2 ** 3
+    xd = x * radial + 2 * k[2] * x * y + k[3] * (r2 + 2 * x * x)
+    yd = y * radial + k[2] * (r2 + 2 * y * y) + 2 * k[3] * x * y
+    u, v = intr.fx * xd + intr.cx, intr.fy * yd + intr.cy
+    return np.stack([u.min(1), u.max(1), v.min(1), v.max(1)], axis=1)
+
+
+def _near_border(corners: np.ndarray, intr: CameraIntrinsics, t_cam_base: np.ndarray,
+                 side: str) -> np.ndarray:
+    """(K,) bool: each box's outline lies within :data:`BORDER_BAND_PX` of the named
+    border(s) (and no closer than its lower end to any border)."""
+    e = _image_extent(corners, intr, t_cam_base)
+    w, h = intr.width - 1, intr.height - 1
+    gaps = {"left": e[:, 0], "right": w - e[:, 1], "top": e[:, 2], "bottom": h - e[:, 3]}
+    lo, hi = BORDER_BAND_PX
+    ok = np.ones(len(e), bool)
+    for g in gaps.values():
+        ok &= g >= lo
+    for name in side.split():
+        ok &= gaps[name] <= hi
+    return ok
+
+
 def _overlaps(cands: np.ndarray, other: np.ndarray) -> np.ndarray:
     """(K,) bool: separating-axis test of K convex (K, 4, 2) quads against one (4, 2) quad."""
     hit = np.ones(len(cands), bool)
@@ -327,19 +367,32 @@ class World:
     # --- construction ------------------------------------------------------------------
 
     @classmethod
-    def random(cls, seed: int, *, n_distractors: int = 3) -> World:
+    def random(cls, seed: int, *, n_distractors: int = 3, layout: str = "paper") -> World:
         """The paper's scene: a yellow and a white clip plus ``n_distractors`` others.
 
         Positions and yaws (0-360 deg) are drawn from ``seed`` (deterministic); all
         objects lie fully inside the home view with a margin of
         :data:`VIEW_MARGIN_PX` px and their footprints are at least
         :data:`MIN_GAP_MM` apart.
+
+        ``layout`` (:data:`LAYOUTS`): ``"paper"`` as above; ``"border"`` the same, but
+        the yellow clip's outline lies within :data:`BORDER_BAND_PX` of the home image's
+        border ``BORDER_SIDES[seed % 8]`` (a side, or both sides of a corner);
+        ``"yellow4"`` four yellow clips (``yellow_clip``, ``yellow_clip_2`` ... ``_4``)
+        and the white clip, no distractors.
         """
         if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
             raise WorldError(f"seed must be an integer, got {seed!r}")
         if not 0 <= n_distractors <= len(_DISTRACTORS):
             raise WorldError(f"n_distractors must be 0..{len(_DISTRACTORS)}, got {n_distractors!r}")
+        if layout not in LAYOUTS:
+            raise WorldError(f"layout must be one of {LAYOUTS}, got {layout!r}")
         kinds = list(_CLIPS) + list(_DISTRACTORS[:n_distractors])
+        side = BORDER_SIDES[int(seed) % len(BORDER_SIDES)] if layout == "border" else None
+        if layout == "yellow4":
+            y = _CLIPS[0]
+            kinds = [y] + [dataclasses.replace(y, name=f"{y.name}_{i}") for i in (2, 3, 4)]
+            kinds.append(_CLIPS[1])
         rng = np.random.default_rng(int(seed))
         intr = default_intrinsics()
         t_cam_base = invert(home_camera_pose())
@@ -356,8 +409,10 @@ class World:
                     x = cx + rng.uniform(-half_v, half_v, batch)
                     y = cy + rng.uniform(-half_u, half_u, batch)
                     yaw = rng.uniform(0.0, 360.0, batch)
-                    ok = _in_home_view(_box_corners_batch(w, l_, h, x, y, yaw), intr, t_cam_base,
-                                       VIEW_MARGIN_PX)
+                    boxes = _box_corners_batch(w, l_, h, x, y, yaw)
+                    ok = _in_home_view(boxes, intr, t_cam_base, VIEW_MARGIN_PX)
+                    if side is not None and kind is _CLIPS[0]:
+                        ok &= _near_border(boxes, intr, t_cam_base, side)
                     g = MIN_GAP_MM / 2
                     grown = _box_corners_batch(w + 2 * g, l_ + 2 * g, 0.0, x, y, yaw)[:, :4, :2]
                     for o in placed:
