@@ -238,7 +238,7 @@ def _direction(k: int, n: int) -> float:
     step = 360.0 / n
     j = (k + 1) // 2
     a = j * step * (1 if k % 2 else -1)
-    return a if a > -180.0 else a + 360.0
+    return (a if a > -180.0 else a + 360.0) + 0.0  # never -0.0
 
 
 def _baseline_from(points, centre, t_flange1, x, intrinsics, *, baseline_mm, margin_px,
