@@ -70,9 +70,12 @@ class HeadlessCell:
     calibration : CellCalibration
     models : sequence of Model
         What the vision worker identifies.
+    camera_url : str, optional
+        Read the camera here instead of the simulator's own stream (a relay).
     """
 
-    def __init__(self, settings, sim, calibration, models, *, log=None) -> None:
+    def __init__(self, settings, sim, calibration, models, *, log=None,
+                 camera_url: str | None = None) -> None:
         from PySide6 import QtCore
 
         from app.vision_wiring import detector_from_settings
@@ -89,7 +92,7 @@ class HeadlessCell:
         self.gripper = make_gripper_link(settings.gripper, poll_status_hz=None)
         for link in (self.robot, self.gripper):
             link.log.connect(self._on_log)
-        self.capture = start_capture(sim.camera_url, max_fps=settings.camera.max_fps)
+        self.capture = start_capture(camera_url or sim.camera_url, max_fps=settings.camera.max_fps)
         self.capture[1].errored.connect(self._on_camera_error)
         self.vision = start_vision(self.capture[1].latest,
                                    detector=detector_from_settings(settings.vision),
@@ -125,9 +128,9 @@ class HeadlessCell:
                                f"{'frames' if self.capture[1].latest() else 'no frames'}")
 
     def frame_after(self, t: float, timeout_s: float = 5.0):
-        """The first captured frame with a timestamp after ``t`` (monotonic s)."""
+        """The first captured frame exposed after ``t`` (monotonic s)."""
         latest = self.capture[1].latest
-        if not wait_until(self.app, lambda: (f := latest()) is not None and f.timestamp > t,
+        if not wait_until(self.app, lambda: (f := latest()) is not None and f.exposed > t,
                           timeout_s):
             raise RuntimeError(f"no camera frame within {timeout_s:g} s")
         return latest()

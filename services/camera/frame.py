@@ -24,14 +24,25 @@ class Frame:
         Counts frames of one capture worker, from 0; never repeats.
     source : str
         Description of the source, e.g. ``"webcam 0"`` or the stream URL.
+    exposed : float
+        When the image was exposed, on the same monotonic clock, s: the stream's
+        ``X-Timestamp``, a webcam driver's buffer timestamp, or else ``timestamp`` less
+        the source's measured latency. Defaults to ``timestamp``.
+    exposure : str
+        Where ``exposed`` came from: ``"stream"``, ``"driver"``, ``"latency"`` (arrival
+        less the measured latency) or ``"arrival"`` (nothing better known).
     """
 
     image: np.ndarray
     timestamp: float
     seq: int
     source: str
+    exposed: float | None = None
+    exposure: str = "arrival"
 
     def __post_init__(self) -> None:
+        if self.exposed is None:
+            object.__setattr__(self, "exposed", float(self.timestamp))
         img = self.image
         if not isinstance(img, np.ndarray) or img.dtype != np.uint8 or img.ndim != 3 \
                 or img.shape[2] != 3:

@@ -8,13 +8,21 @@ may be called from another.
 Files and folders are paced: ``read`` returns frames at the file's frame rate (or the
 folder's ``fps``), so they play like a camera. Live sources return as fast as the
 device delivers.
+
+Exposure times. A live source may know when its last frame was exposed: after ``read``,
+``last_exposure()`` gives ``(monotonic s, how)`` or None. A stream gives the part's
+``X-Timestamp`` (:mod:`services.camera.mjpeg`), a webcam the V4L2 buffer timestamp;
+``latency_s`` is the source's measured delay from exposure to arrival, which the
+capture worker subtracts from the arrival time of a frame without its own timestamp.
 """
 
 from __future__ import annotations
 
+import collections
 import math
 import os
 import re
+import statistics
 import threading
 import time
 from pathlib import Path
@@ -24,6 +32,7 @@ import cv2
 import numpy as np
 
 from services.camera.frame import as_bgr
+from services.camera.mjpeg import MjpegReader, NotMultipart, unix_to_monotonic
 
 __all__ = ["CameraError", "FrameSource", "WebcamSource", "StreamSource", "VideoFileSource",
            "ImageFolderSource", "IMAGE_SUFFIXES", "source_for", "open_source"]
@@ -85,6 +94,42 @@ class _Pacer:
         self._wake.set()
 
 
+#: An exposure time more than this before its frame's arrival is not believed, s.
+MAX_BELIEVED_LATENCY_S = 10.0
+
+
+class _Exposures:
+    """The last frame's exposure time and the measured latency of a live source."""
+
+    def __init__(self) -> None:
+        self._last: tuple[float, str] | None = None
+        self._lat: collections.deque[float] = collections.deque(maxlen=51)
+        self.rejected = 0  # timestamps not believed (a clock far off this machine's)
+
+    def clear_last(self) -> None:
+        self._last = None
+
+    def record(self, exposed: float | None, received: float, how: str) -> None:
+        """Keep ``exposed`` (monotonic s) if it is plausible for a frame received then."""
+        if exposed is None or not math.isfinite(exposed):
+            self._last = None
+            return
+        lat = received - exposed
+        if not -0.05 <= lat <= MAX_BELIEVED_LATENCY_S:
+            self._last = None
+            self.rejected += 1
+            return
+        self._lat.append(max(lat, 0.0))
+        self._last = (min(exposed, received), how)
+
+    def last(self) -> tuple[float, str] | None:
+        return self._last
+
+    @property
+    def latency_s(self) -> float:
+        return statistics.median(self._lat) if self._lat else 0.0
+
+
 class _CaptureSource:
     """Shared life cycle of the sources read through ``cv2.VideoCapture``."""
 
@@ -93,6 +138,16 @@ class _CaptureSource:
 
     def __init__(self) -> None:
         self._cap: cv2.VideoCapture | None = None
+        self._exposures = _Exposures()
+
+    def last_exposure(self) -> tuple[float, str] | None:
+        """``(monotonic s, how)`` of the last frame read, or None when unknown."""
+        return self._exposures.last()
+
+    @property
+    def latency_s(self) -> float:
+        """Median measured delay from exposure to arrival, s (0 before any)."""
+        return self._exposures.latency_s
 
     @property
     def is_open(self) -> bool:
@@ -152,12 +207,52 @@ class WebcamSource(_CaptureSource):
         if w and h:
             cap.set(cv2.CAP_PROP_FRAME_WIDTH, w)
             cap.set(cv2.CAP_PROP_FRAME_HEIGHT, h)
+        # V4L2 queues several buffers: ask for one, and drain what is queued anyway
+        cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)
         fps = cap.get(cv2.CAP_PROP_FPS)
         self.nominal_fps = float(fps) if math.isfinite(fps) and fps > 0 else 0.0
         self._cap = cap
+        self._last_read = 0.0
+        self.drain()
+
+    def drain(self, *, most: int = 8) -> int:
+        """Throw away the frames the driver has queued: grab until a grab has to wait
+        for the camera (half a frame period), at most ``most`` times. Returns how many
+        were grabbed."""
+        if self._cap is None:
+            return 0
+        period = 1.0 / self.nominal_fps if self.nominal_fps else 1.0 / 30.0
+        grabbed = 0
+        while grabbed < most:
+            t0 = time.monotonic()
+            if not self._cap.grab():
+                break
+            grabbed += 1
+            if time.monotonic() - t0 > period / 2:
+                break  # that one was exposed after the drain began
+        return grabbed
 
     def read(self) -> np.ndarray | None:
-        return self._grab()
+        if self._cap is None:
+            return None
+        period = 1.0 / self.nominal_fps if self.nominal_fps else 1.0 / 30.0
+        if time.monotonic() - self._last_read > 2 * period:
+            self.drain()  # the reader paused: what is queued is old
+            ok = True
+        else:
+            ok = self._cap.grab()
+        img = None
+        if ok:
+            ok, img = self._cap.retrieve()
+        now = time.monotonic()
+        self._last_read = now
+        if not ok or img is None or img.size == 0:
+            self._exposures.clear_last()
+            return None
+        # V4L2's buffer timestamp, CLOCK_MONOTONIC in ms (0 when the driver gives none)
+        ms = self._cap.get(cv2.CAP_PROP_POS_MSEC)
+        self._exposures.record(ms / 1000.0 if ms and ms > 0 else None, now, "driver")
+        return as_bgr(img)
 
 
 class StreamSource(_CaptureSource):
@@ -181,10 +276,39 @@ class StreamSource(_CaptureSource):
         self.open_timeout_s = float(open_timeout_s)
         self.read_timeout_s = float(read_timeout_s)
         self.description = url
+        self._mjpeg: MjpegReader | None = None
+
+    @property
+    def is_open(self) -> bool:
+        return self._cap is not None or self._mjpeg is not None
+
+    def close(self) -> None:
+        reader, self._mjpeg = self._mjpeg, None
+        if reader is not None:
+            reader.close()
+        super().close()
+
+    def interrupt(self) -> None:
+        reader = self._mjpeg
+        if reader is not None:
+            reader.close()  # a blocked read returns at once
 
     def open(self) -> None:
-        if self._cap is not None:
+        if self.is_open:
             return
+        if self.url.lower().startswith(("http://", "https://")):
+            reader = MjpegReader(self.url, open_timeout_s=self.open_timeout_s,
+                                 read_timeout_s=self.read_timeout_s)
+            try:
+                reader.open()
+            except NotMultipart:
+                pass  # not MJPEG: FFmpeg may read it
+            except OSError as exc:
+                raise CameraError(f"stream {self.url} did not open: {exc}") from None
+            else:
+                self._mjpeg = reader
+                self.nominal_fps = 0.0
+                return
         params = [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, int(self.open_timeout_s * 1000),
                   cv2.CAP_PROP_READ_TIMEOUT_MSEC, int(self.read_timeout_s * 1000)]
         cap = cv2.VideoCapture(self.url, cv2.CAP_FFMPEG, params)
@@ -197,7 +321,21 @@ class StreamSource(_CaptureSource):
         self._cap = cap
 
     def read(self) -> np.ndarray | None:
-        return self._grab()
+        reader = self._mjpeg
+        if reader is None:
+            return self._grab()  # FFmpeg keeps no part headers: arrival time only
+        for _ in range(4):  # a part that does not decode is skipped, not a lost stream
+            part = reader.read()
+            if part is None:
+                self._exposures.clear_last()
+                return None
+            if part.image is not None:
+                ts = part.header_float("X-Timestamp")
+                self._exposures.record(None if ts is None else unix_to_monotonic(ts),
+                                       part.received, "stream")
+                return as_bgr(part.image)
+        self._exposures.clear_last()
+        return None
 
 
 class VideoFileSource(_CaptureSource):

@@ -209,7 +209,7 @@ class CaptureWorker(QtCore.QObject):
                 continue
             if img.flags.writeable:
                 img.flags.writeable = False  # shared across threads from here on
-            frame = Frame(img, now, seq, desc)
+            frame = Frame(img, now, seq, desc, *_exposure(src, now))
             seq += 1
             with self._lock:
                 self._latest = frame
@@ -222,6 +222,18 @@ class CaptureWorker(QtCore.QObject):
                 if now - window_t0 >= self.fps_window_s:
                     self.fps_measured.emit(window_n / (now - window_t0))
                     window_t0, window_n = now, 0
+
+
+def _exposure(src, received: float) -> tuple[float, str]:
+    """When the source's last frame was exposed (monotonic s) and how that is known."""
+    try:
+        known = src.last_exposure() if hasattr(src, "last_exposure") else None
+    except Exception:  # a source's timestamp must not stop the capture
+        known = None
+    if known is not None:
+        return float(known[0]), str(known[1])
+    latency = float(getattr(src, "latency_s", 0.0) or 0.0)
+    return received - latency, ("latency" if latency > 0 else "arrival")
 
 
 def start_capture(source: FrameSource | str, *, max_fps: float | None = None,

@@ -61,7 +61,8 @@ class ViewRecord:
     frame_seq : int
         Sequence number of the frame identified.
     frame_age_s : float
-        Frame timestamp minus the time the robot reported the motion done (or the pose
+        Frame exposure time (``Frame.exposed``) minus the time the robot reported the
+        motion done (or the pose
         read, for view 1): how long after settling the frame was taken.
     centre_px : (2,) tuple
         The chosen detection's centre, observed pixels.

@@ -414,7 +414,7 @@ class PickSequence(QtCore.QObject):
         cmd.done.connect(self._guard(then))
 
     def _wait_view(self, after: float, then: Callable) -> None:
-        """Call ``then(result, detections)`` with the first vision result on a frame taken
+        """Call ``then(result, detections)`` with the first vision result on a frame exposed
         after ``after`` (monotonic s) that includes the model."""
         token = self._token
         name = self._model_name
@@ -423,7 +423,9 @@ class PickSequence(QtCore.QObject):
             if token != self._token:
                 return
             frame = result.frame
-            if getattr(frame, "timestamp", -math.inf) <= after:
+            # the time the frame was exposed, not when it arrived: a late stream's
+            # frame that arrives after ``after`` may show the arm still moving
+            if getattr(frame, "exposed", -math.inf) <= after:
                 return
             model = result.model(name) if hasattr(result, "model") else None
             if model is None:
@@ -456,7 +458,7 @@ class PickSequence(QtCore.QObject):
         return res.detection
 
     def _view_record(self, pose: Pose, result, det, t_ref: float, n: int) -> ViewRecord:
-        return ViewRecord(pose, int(result.frame.seq), float(result.frame.timestamp - t_ref),
+        return ViewRecord(pose, int(result.frame.seq), float(result.frame.exposed - t_ref),
                           (float(det.centre[0]), float(det.centre[1])), det.angle_deg,
                           int(det.inliers), det.colour_score, n, det.detail)
 

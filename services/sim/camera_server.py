@@ -6,7 +6,7 @@ the newest JPEG. Endpoints:
 
 * ``GET /stream.mjpg``: ``multipart/x-mixed-replace; boundary=frame``; each part has
   ``Content-Type: image/jpeg`` and ``Content-Length`` (plus ``X-Frame-Index``,
-  ``X-Timestamp`` (Unix s) and ``X-Flange`` (the flange pose the frame was rendered
+  ``X-Timestamp`` (Unix s, when the world was taken for the frame: its exposure) and ``X-Flange`` (the flange pose the frame was rendered
   from), which readers may ignore). ``cv2.VideoCapture(url)`` opens it.
 * ``GET /frame.jpg``: one JPEG, the next frame rendered.
 
@@ -135,6 +135,7 @@ class CameraServer:
         """Render and encode one frame from the current state; returns the JPEG."""
         with self._cell.lock:
             world = self._cell.world.copy()
+            exposed = time.time()  # the instant the picture shows: X-Timestamp
         t_flange = world.T_base_flange
         t0 = time.perf_counter()
         img = self.renderer.render(world, t_flange @ DEFAULT_MOUNT)
@@ -147,7 +148,7 @@ class CameraServer:
         data = buf.tobytes()
         with self._cond:
             self._index += 1
-            self._jpeg, self._meta = data, (self._index, time.time(), flange)
+            self._jpeg, self._meta = data, (self._index, exposed, flange)
             self._cond.notify_all()
         return data
 
