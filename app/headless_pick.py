@@ -135,12 +135,14 @@ class HeadlessCell:
             raise RuntimeError(f"no camera frame within {timeout_s:g} s")
         return latest()
 
-    def run_cycle(self, model, *, place_mm=None, kind: str = "pick", timeout_s: float | None = None):
+    def run_cycle(self, model, *, place_mm=None, kind: str = "pick", timeout_s: float | None = None,
+                  slot: int | None = None, place_pattern: str = ""):
         """Run one pick (or measurement) to its end; returns the PickResult."""
         box: list = []
         self.sequence.finished.connect(box.append)
         try:
-            started = (self.sequence.pick(model, place_mm=place_mm) if kind == "pick"
+            started = (self.sequence.pick(model, place_mm=place_mm, slot=slot,
+                                          place_pattern=place_pattern) if kind == "pick"
                        else self.sequence.measure(model))
             if not started:
                 raise RuntimeError("a cycle is already running")
@@ -306,41 +308,83 @@ def _object(truth: dict, name: str) -> dict | None:
     return next((o for o in truth["objects"] if o["name"] == name), None)
 
 
-def run_cycles(cell: HeadlessCell, model, *, cycles: int, seed: int, place_mm=None,
-               run_log=None, on_cycle=None, layout: str = "paper") -> list[CycleReport]:
-    """``cycles`` pick-and-place cycles, each on a new scene ``seed + i`` of ``layout``."""
+def cycle_report(index: int, scene_seed: int, res, before: dict | None, after: dict | None,
+                 place) -> CycleReport:
+    """A cycle's result beside the simulator's truth of the object before and after."""
+    true_top = None if before is None else (before["x"], before["y"],
+                                            before["z"] + before["height_mm"])
+    final = None if after is None else (after["x"], after["y"], after["z"])
+    err = None
+    if res.success and final is not None and not after["held"]:
+        err = float(np.linalg.norm(np.subtract(final, place)))
+    pos_err = None
+    if res.measurement is not None and true_top is not None:
+        pos_err = tuple(float(a - b) for a, b in zip(res.measurement.triangulation.base_mm,
+                                                      true_top, strict=True))
+    return CycleReport(index, scene_seed, res, true_top, final, err, pos_err,
+                       {"true_width_mm": None if before is None else before["width_mm"]})
+
+
+def follow_progress(sequence, progress):
+    """Show the sequence's current step on ``progress``; returns the disconnecting call."""
+    if progress is None:
+        return lambda: None
+    sequence.step_started.connect(progress.step)
+    return lambda: sequence.step_started.disconnect(progress.step)
+
+
+def home_for_setup(sim, settings) -> None:
+    """Put the simulated arm home when a failed cycle left it elsewhere (set-up, through
+    the control port: not a robot command)."""
     from services.geometry import Pose
 
+    truth = sim.truth()
+    if Pose(*truth["flange"]).distance_to(Pose(*settings.robot.home_pose)) > 0.5 \
+            or truth["moving"]:
+        sim.control("home")
+
+
+def run_cycles(cell: HeadlessCell, model, *, cycles: int, seed: int, place_mm=None,
+               run_log=None, on_cycle=None, layout: str = "paper",
+               progress=None) -> list[CycleReport]:
+    """``cycles`` pick-and-place cycles, each on a new scene ``seed + i`` of ``layout``.
+
+    The place is the next free slot of ``settings.pick.place_pattern`` (from
+    ``place_mm`` or the place position); the cycles end early when the pattern is full.
+    """
+    from services.pick.place_pattern import PlacePattern
+
     sim, s = cell.sim, cell.settings
-    place = tuple(place_mm) if place_mm is not None else tuple(s.pick.place_position_mm)
-    home = Pose(*s.robot.home_pose)
+    pattern = PlacePattern.from_settings(s.pick, origin_mm=place_mm)
     reports = []
-    for i in range(cycles):
-        scene_seed = seed + i
-        truth = sim.truth()
-        if Pose(*truth["flange"]).distance_to(home) > 0.5 or truth["moving"]:
-            sim.control("home")  # set-up after a failed cycle, not a robot command
-        sim.control("scene", seed=scene_seed, layout=layout)
-        before = _object(sim.truth(), model.name)
-        res = cell.run_cycle(model, place_mm=place)
-        if run_log is not None:
-            run_log.append(res.to_row())
-        after = _object(sim.truth(), model.name)
-        true_top = None if before is None else (before["x"], before["y"],
-                                                before["z"] + before["height_mm"])
-        final = None if after is None else (after["x"], after["y"], after["z"])
-        err = None
-        if res.success and final is not None and not after["held"]:
-            err = float(np.linalg.norm(np.subtract(final, place)))
-        pos_err = None
-        if res.measurement is not None and true_top is not None:
-            pos_err = tuple(float(a - b) for a, b in zip(res.measurement.triangulation.base_mm,
-                                                          true_top, strict=True))
-        rep = CycleReport(i, scene_seed, res, true_top, final, err, pos_err,
-                          {"true_width_mm": None if before is None else before["width_mm"]})
-        reports.append(rep)
-        if on_cycle is not None:
-            on_cycle(rep)
+    unfollow = follow_progress(cell.sequence, progress)
+    try:
+        for i in range(cycles):
+            slot = run_log.next_slot(pattern.key) if run_log is not None and \
+                pattern.n_slots is not None else 0
+            if pattern.n_slots is not None and slot >= pattern.n_slots:
+                cell._on_log("error", f"pick: the place pattern is full ({pattern.describe()}); "
+                             f"{i} of {cycles} cycles run; reset the slots to go on")
+                break
+            place = pattern.position(slot)
+            scene_seed = seed + i
+            home_for_setup(sim, s)
+            sim.control("scene", seed=scene_seed, layout=layout)
+            before = _object(sim.truth(), model.name)
+            if progress is not None:
+                progress.start_item()
+            res = cell.run_cycle(model, place_mm=place, slot=slot, place_pattern=pattern.key)
+            if run_log is not None:
+                run_log.append(res.to_row())
+            rep = cycle_report(i, scene_seed, res, before, _object(sim.truth(), model.name),
+                               place)
+            if progress is not None:
+                progress.finish_item(ok=rep.placed)
+            reports.append(rep)
+            if on_cycle is not None:
+                on_cycle(rep)
+    finally:
+        unfollow()
     return reports
 
 
@@ -399,6 +443,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="scene seed of the first cycle (cycle i uses seed + i; default: "
                         "settings sim.seed)")
     p.add_argument("--cycles", type=int, default=1, help="cycles to run, each on a new scene")
+    p.add_argument("--all", action="store_true",
+                   help="pick every instance of the model on one scene, nearest first, into "
+                        "the place pattern's next free slots, until none is left")
+    p.add_argument("--pattern", choices=("single", "row", "grid"), default=None,
+                   help="place pattern (default: settings pick.place_pattern; a row or grid "
+                        "of pick.place_cols x pick.place_rows slots)")
+    p.add_argument("--reset-slots", action="store_true",
+                   help="empty the place pattern's slots first (its next free slot is kept "
+                        "in the run log across runs)")
     p.add_argument("--scene", choices=("paper", "border", "yellow4"), default="paper",
                    help="simulated scene layout: the paper's scene, the same with the target "
                         "near the image border (side or corner by seed), or four yellow clips "
@@ -442,17 +495,24 @@ def run(args: argparse.Namespace) -> int:
         settings = with_value(settings, "robot.kind", args.robot)
     if args.gripper:
         settings = with_value(settings, "gripper.kind", args.gripper)
+    if args.pattern:
+        settings = with_value(settings, "pick.place_pattern", args.pattern)
     return pick_on_sim(settings, args.model, place=args.place, seed=args.seed,
-                       cycles=args.cycles, as_json=args.json, layout=args.scene)
+                       cycles=args.cycles, as_json=args.json, layout=args.scene,
+                       pick_all=args.all, reset_slots=args.reset_slots)
 
 
 def pick_on_sim(settings, model_name: str, *, place=None, seed=None, cycles: int = 1,
                 as_json: bool = False, out=None, teach_turn_deg: float = 0.0,
-                teach_margin: float | None = None, layout: str = "paper") -> int:
-    """Start a simulated cell and run ``cycles`` pick-and-place cycles; print the result.
+                teach_margin: float | None = None, layout: str = "paper",
+                pick_all: bool = False, reset_slots: bool = False, progress=None) -> int:
+    """Start a simulated cell and run ``cycles`` pick-and-place cycles (or, with
+    ``pick_all``, pick every instance on scene ``seed``); print the result.
 
     A model not in the library is taught first (:func:`teach_from_sim`, with
-    ``teach_turn_deg`` and ``teach_margin``: a loose box around a turned object)."""
+    ``teach_turn_deg`` and ``teach_margin``: a loose box around a turned object).
+    Progress goes to ``progress`` (default: a :class:`services.progress.Progress` on
+    standard error, shown only when that is a terminal)."""
     from PySide6 import QtCore
 
     from app.composition import start_sim
@@ -504,15 +564,39 @@ def pick_on_sim(settings, model_name: str, *, place=None, seed=None, cycles: int
             notes.append(msg)
             if not as_json:
                 print(msg, file=out, flush=True)
+        from services.pick.place_pattern import PlacePattern
+        from services.progress import Progress
+
+        pattern = PlacePattern.from_settings(settings.pick, origin_mm=place)
+        run_log = RunLog()
+        if reset_slots:
+            run_log.reset_slots(pattern.key)
+        if progress is None:
+            progress = Progress(None if pick_all else cycles, what="cycle")
+
+        def printed(rep) -> None:
+            progress.clear()
+            _print_cycle(rep)
         t0 = time.monotonic()
-        reports = run_cycles(cell, model, cycles=cycles, seed=seed, place_mm=place,
-                             run_log=RunLog(), layout=layout,
-                             on_cycle=None if as_json else _print_cycle)
+        if pick_all:
+            from app.headless_pick_all import run_pick_all
+
+            outcome, reports, unmoved = run_pick_all(
+                cell, model, pattern=pattern, run_log=run_log, seed=seed, layout=layout,
+                progress=progress, on_cycle=None if as_json else printed)
+        else:
+            reports = run_cycles(cell, model, cycles=cycles, seed=seed, place_mm=place,
+                                 run_log=run_log, layout=layout, progress=progress,
+                                 on_cycle=None if as_json else printed)
         wall = time.monotonic() - t0
+        progress.close()
     finally:
         if cell is not None:
             cell.close()
         sim.stop()
+    if pick_all:
+        return _report_all(outcome, reports, unmoved, pattern, model_name, taught, notes,
+                           wall, as_json, out)
     summary = summarise(reports)
     summary["wall_time_s"] = round(wall, 1)
     if as_json:
@@ -526,4 +610,24 @@ def pick_on_sim(settings, model_name: str, *, place=None, seed=None, cycles: int
         print(f"{s['succeeded']} of {s['cycles']} cycles placed the object within "
               f"{PLACE_TOLERANCE_MM:g} mm; median cycle time {s['median_cycle_time_s']} s; "
               f"worst place error {s['worst_place_error_mm']} mm", file=out)
-    return 0 if summary["succeeded"] == len(reports) else 1
+    return 0 if summary["succeeded"] == len(reports) == cycles else 1
+
+
+def _report_all(outcome, reports, unmoved, pattern, model_name, taught, notes, wall,
+                as_json, out) -> int:
+    from app.headless_pick_all import summarise_all
+
+    doc = summarise_all(outcome, reports, unmoved, pattern)
+    doc["wall_time_s"] = round(wall, 1)
+    if as_json:
+        print(json.dumps({"model": model_name, "taught": taught, "notes": notes,
+                          "pick_all": doc, "cycles": [r.to_dict() | {
+                              "object": r.extra.get("object"), "slot": r.extra.get("slot")}
+                              for r in reports]}, indent=2), file=out)
+    else:
+        print(f"pick all: {outcome.message}; place pattern: {doc['pattern']}", file=out)
+        for s in doc["slots"]:
+            print(f"  {s['object']}: slot {s['slot'] + 1}, place error "
+                  f"{s['place_error_mm']} mm", file=out)
+        print(f"  left where they were: {', '.join(unmoved) or 'none'}", file=out)
+    return 0 if outcome.success else 1

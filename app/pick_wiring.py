@@ -1,6 +1,8 @@
 """Wires the pick sequence into the console.
 
     [PickPanel] --pick/measure(name)--> [PickController] --pick(model)--> [PickSequence]
+    [PickPanel] --pick_all(name)--> [PickAll] --pick(model, nearest, slot)--> [PickSequence]
+    [RunLog.next_slot] --> the place pattern's slot --> [PickPanel slot]
     [LibraryWidget] --models_changed--> [PickPanel rows]
     [PickSequence] --step_started/finished--> [PickPanel step list]
                    --measured--> [XyzReadout]   --force_sample--> [ForcePlot]
@@ -22,6 +24,8 @@ from PySide6 import QtCore
 
 from app.pick_calibration import CalibrationRun
 from services.pick.cell_calibration import CalibrationMissing, load_cell_calibration
+from services.pick.pick_all import PickAll
+from services.pick.place_pattern import PlacePattern
 from services.pick.results import SUCCESS
 from services.pick.sequence import MEASURE_STEPS, PICK_STEPS, PickSequence
 from services.run_log import RunLog, RunLogError
@@ -106,7 +110,10 @@ class PickController(QtCore.QObject):
         seq.finished.connect(self._on_finished)
         seq.log.connect(self.log)
 
+        self.pick_all_run: PickAll | None = None
         self.panel.pick_requested.connect(self.pick)
+        self.panel.pick_all_requested.connect(self.pick_all)
+        self.panel.reset_slots_requested.connect(self.reset_slots)
         self.panel.measure_requested.connect(self.measure)
         self.panel.stop_requested.connect(self.stop)
         console.jog.stop_requested.connect(self.stop)  # the E-stop aborts a running pick
@@ -132,12 +139,34 @@ class PickController(QtCore.QObject):
         return self._begin("pick", name, place_mm)
 
     @QtCore.Slot(str)
+    def pick_all(self, name: str) -> bool:
+        """Pick every instance of model ``name`` into the place pattern (Pick all)."""
+        return self._begin("pick all", name, None)
+
+    def pattern(self) -> PlacePattern:
+        return PlacePattern.from_settings(self.settings.pick)
+
+    @QtCore.Slot()
+    def reset_slots(self) -> None:
+        """The operator emptied the place pattern: start again at its first slot."""
+        p = self.pattern()
+        try:
+            self.run_log.reset_slots(p.key)
+        except RunLogError as exc:
+            self.log("error", f"run log: {exc}")
+            return
+        self.panel.set_slot(f"next: {p.slot_name(0)}")
+        self.log("info", f"pick: slots of the {p.describe()} reset; the next object goes to "
+                 f"{p.slot_name(0)}")
+
+    @QtCore.Slot(str)
     def measure(self, name: str) -> bool:
         """Steps 1-3 for model ``name``, then back (the panel's Measure button)."""
         return self._begin("measure", name, None)
 
     def _begin(self, kind: str, name: str, place_mm) -> bool:
-        if self.sequence.running or self._queued is not None:
+        if self.sequence.running or self._queued is not None or (
+                self.pick_all_run is not None and self.pick_all_run.running):
             self.log("warning", f"pick: busy; {kind} of {name!r} not started")
             return False
         model = self._model(name)
@@ -162,21 +191,72 @@ class PickController(QtCore.QObject):
         return self._run(kind, model, place_mm)
 
     def _run(self, kind: str, model, place_mm) -> bool:
+        if kind == "pick all":
+            return self._run_all(model)
+        slot, pattern_key = None, ""
+        if kind == "pick" and place_mm is None:
+            p = self.pattern()
+            try:
+                slot = self.run_log.next_slot(p.key) if p.n_slots is not None else 0
+            except RunLogError as exc:
+                self.log("error", f"run log: {exc}")
+                return False
+            if p.n_slots is not None and slot >= p.n_slots:
+                msg = (f"the place pattern is full ({p.describe()}); reset the slots once "
+                       "it has been emptied")
+                self.panel.show_result("error", msg)
+                self.log("error", f"pick: {msg}")
+                return False
+            place_mm, pattern_key = p.position(slot), p.key
+            self.panel.set_slot(p.slot_name(slot))
         steps = PICK_STEPS if kind == "pick" else MEASURE_STEPS
         self.panel.cycle_started(kind, model.name, steps)
         if kind == "pick":
             self.plots.force.start_grip()
         self.console.jog.set_robot_enabled(False)
         self.console.jog.set_gripper_enabled(False)
-        ok = (self.sequence.pick(model, place_mm=place_mm) if kind == "pick"
+        ok = (self.sequence.pick(model, place_mm=place_mm, slot=slot,
+                                 place_pattern=pattern_key) if kind == "pick"
               else self.sequence.measure(model))
         if self.sequence.running:
             self._tick.start()
         return ok
 
+    def _run_all(self, model) -> bool:
+        if self.pick_all_run is not None:
+            self.pick_all_run.deleteLater()
+        run = PickAll(self.sequence, pattern=self.pattern(), run_log=self.run_log,
+                      vision=self.vision.worker, parent=self)
+        self.pick_all_run = run
+
+        def started(n: int, slot: int, slot_name: str) -> None:
+            self.panel.cycle_started("pick", model.name, PICK_STEPS)
+            self.panel.set_slot(f"{slot_name} (object {n})")
+            self.plots.force.start_grip()
+            self._tick.start()
+
+        def ended(outcome) -> None:
+            self.panel.set_running(False)
+            self.panel.show_result("info" if outcome.success else "error",
+                                   f"pick all: {outcome.message}")
+            self.log("info" if outcome.success else "error", f"pick all: {outcome.message}")
+            self._enable_jog()
+        run.cycle_started.connect(started)
+        run.finished.connect(ended)
+        self.console.jog.set_robot_enabled(False)
+        self.console.jog.set_gripper_enabled(False)
+        return run.start(model)
+
+    def _enable_jog(self) -> None:
+        c = self.console
+        c.jog.set_robot_enabled(c.robot.state == "connected")
+        c.jog.set_gripper_enabled(c.gripper.state == "connected")
+
     @QtCore.Slot()
     def stop(self) -> None:
         """Abort: a queued start is dropped, a running cycle stopped."""
+        if self.pick_all_run is not None and self.pick_all_run.running:
+            self.pick_all_run.stop()
         if self._queued is not None:
             self._queued = None
             self.panel.set_running(False)
@@ -251,9 +331,10 @@ class PickController(QtCore.QObject):
         else:
             self.panel.show_result("error" if res.result == "failed" else "warning",
                                    f"{res.result}: {res.error}")
-        c = self.console
-        c.jog.set_robot_enabled(c.robot.state == "connected")
-        c.jog.set_gripper_enabled(c.gripper.state == "connected")
+        if self.pick_all_run is not None and self.pick_all_run.running:
+            self.panel.set_running(True)  # the next object follows
+        else:
+            self._enable_jog()
         try:
             self.run_log.append(res.to_row())
         except RunLogError as exc:
@@ -270,6 +351,8 @@ class PickController(QtCore.QObject):
         self._queued = None
         self._tick.stop()
         self._cal_timer.stop()
+        if self.pick_all_run is not None and self.pick_all_run.running:
+            self.pick_all_run.stop("stopped: the console is closing")
         self.sequence.shutdown()
         if self._cal_run is not None:
             self._cal_run.join(60.0)

@@ -1,7 +1,7 @@
 """The run log: one row per pick or measurement cycle, in SQLite (Qt-free, stdlib only).
 
 The file is ``services.paths.run_log_path()`` (``<data>/runs.sqlite``) unless a path
-is given. Schema (``PRAGMA user_version = 1``), table ``cycles``:
+is given. Schema (``PRAGMA user_version = 2``), table ``cycles``:
 
 ==================  =======  ===========================================================
 column              type     meaning
@@ -23,6 +23,9 @@ grip_force_n        REAL     grip force commanded, N
 held_force_n        REAL     force the gripper reported when the grip was checked, N
 place_{x,y,z}_mm    REAL     place position, mm
 calibration         TEXT     which intrinsics and hand-eye files were used
+slot                INTEGER  the place pattern's slot the object was put in (NULL: not
+                             put down, e.g. a failed cycle)
+place_pattern       TEXT     the pattern that slot belongs to (``PlacePattern.key``)
 details             TEXT     JSON: steps (name, start, duration, outcome, detail), both
                              views (poses, detections), the plan's targets and the
                              force samples of the grip
@@ -30,6 +33,11 @@ details             TEXT     JSON: steps (name, start, duration, outcome, detail
 
 Only what the console computed or commanded is recorded; nothing from a simulator's
 ground truth. Positions not reached (a cycle that failed early) are NULL.
+
+Table ``slot_resets`` (``id``, ``at`` ISO time, ``place_pattern``, ``after_cycle``):
+the operator emptied the pattern's slots once cycle ``after_cycle`` had been logged.
+:meth:`RunLog.next_slot` is one past the highest slot used since the last reset. A
+version-1 file gains the two columns and the table when first opened.
 
 Every call opens its own connection, so the log may be used from any thread.
 """
@@ -44,7 +52,7 @@ from pathlib import Path
 
 __all__ = ["RunLog", "RunLogError", "COLUMNS", "SCHEMA_VERSION"]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 COLUMNS: tuple[tuple[str, str], ...] = (
     ("started_at", "TEXT NOT NULL"), ("kind", "TEXT NOT NULL"), ("model", "TEXT NOT NULL"),
     ("result", "TEXT NOT NULL"), ("failed_step", "TEXT"), ("error", "TEXT NOT NULL"),
@@ -56,7 +64,11 @@ COLUMNS: tuple[tuple[str, str], ...] = (
     ("disparity_px", "REAL"), ("grip_force_n", "REAL"), ("held_force_n", "REAL"),
     ("place_x_mm", "REAL"), ("place_y_mm", "REAL"), ("place_z_mm", "REAL"),
     ("calibration", "TEXT"), ("details", "TEXT NOT NULL"),
+    ("slot", "INTEGER"), ("place_pattern", "TEXT"),
 )
+_V2_COLUMNS = (("slot", "INTEGER"), ("place_pattern", "TEXT"))
+_RESETS = ("CREATE TABLE IF NOT EXISTS slot_resets (id INTEGER PRIMARY KEY AUTOINCREMENT, "
+           "at TEXT NOT NULL, place_pattern TEXT NOT NULL, after_cycle INTEGER NOT NULL)")
 _NAMES = tuple(n for n, _ in COLUMNS)
 _TEXT = {n for n, t in COLUMNS if t.startswith("TEXT")}
 _REQUIRED = {n for n, t in COLUMNS if "NOT NULL" in t}
@@ -82,6 +94,9 @@ def _check(row: Mapping) -> dict:
         if v is None:
             if name in _REQUIRED:
                 raise RunLogError(f"run log column {name!r} is required")
+        elif name == "slot":
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise RunLogError(f"run log column 'slot' takes a slot number >= 0, got {v!r:.60}")
         elif name in _TEXT:
             if not isinstance(v, str):
                 raise RunLogError(f"run log column {name!r} takes text, got {v!r:.60}")
@@ -130,6 +145,13 @@ class RunLog:
                 cols = ", ".join(f"{n} {t}" for n, t in COLUMNS)
                 con.execute(f"CREATE TABLE IF NOT EXISTS cycles "
                             f"(id INTEGER PRIMARY KEY AUTOINCREMENT, {cols})")
+                con.execute(_RESETS)
+                con.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+                con.commit()
+            elif version == 1:  # the place pattern's slots came with version 2
+                for n, t in _V2_COLUMNS:
+                    con.execute(f"ALTER TABLE cycles ADD COLUMN {n} {t}")
+                con.execute(_RESETS)
                 con.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
                 con.commit()
             elif version != SCHEMA_VERSION:
@@ -189,6 +211,42 @@ class RunLog:
                 d["details"] = {}
             out.append(d)
         return out
+
+    def next_slot(self, place_pattern: str) -> int:
+        """One past the highest slot of ``place_pattern`` used since its last reset (0
+        when none)."""
+        if not self.path.exists():
+            return 0
+        con = self._connect()
+        try:
+            after = con.execute("SELECT MAX(after_cycle) FROM slot_resets WHERE place_pattern = ?",
+                                (place_pattern,)).fetchone()[0] or 0
+            top = con.execute("SELECT MAX(slot) FROM cycles WHERE place_pattern = ? AND id > ? "
+                              "AND slot IS NOT NULL", (place_pattern, after)).fetchone()[0]
+        except sqlite3.DatabaseError as exc:
+            raise RunLogError(f"{self.path}: could not read (SQLite: {exc})") from None
+        finally:
+            con.close()
+        return 0 if top is None else int(top) + 1
+
+    def reset_slots(self, place_pattern: str) -> None:
+        """The operator emptied the pattern: the next slot is 0 again."""
+        import datetime as _dt
+
+        if not isinstance(place_pattern, str) or not place_pattern:
+            raise RunLogError(f"place_pattern must be a non-empty string, got {place_pattern!r}")
+        con = self._connect()
+        try:
+            with con:
+                last = con.execute("SELECT MAX(id) FROM cycles").fetchone()[0] or 0
+                con.execute("INSERT INTO slot_resets (at, place_pattern, after_cycle) "
+                            "VALUES (?, ?, ?)",
+                            (_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+                             place_pattern, int(last)))
+        except sqlite3.DatabaseError as exc:
+            raise RunLogError(f"{self.path}: could not reset the slots (SQLite: {exc})") from None
+        finally:
+            con.close()
 
     def count(self) -> int:
         if not self.path.exists():

@@ -136,6 +136,18 @@ class PickSettings:
                                minimum=0.0, maximum=50.0)
     place_position_mm: tuple = _f((450.0, 250.0, 0.0), "mm",
                                   "Where a picked object is put down (x, y, table z), base frame")
+    place_pattern: str = _f("single", "", "Where picked objects go: 'single' (always the "
+                            "place position), 'row' (place_cols slots from the place position, "
+                            "place_pitch_mm apart) or 'grid' (place_rows x place_cols slots); "
+                            "the next free slot is kept in the run log across runs",
+                            choices=("single", "row", "grid"))
+    place_rows: int = _f(2, "", "Rows of the 'grid' place pattern", minimum=1, maximum=50)
+    place_cols: int = _f(2, "", "Slots of a row of the 'row' and 'grid' place patterns",
+                         minimum=1, maximum=50)
+    place_pitch_mm: tuple = _f((0.0, 80.0), "mm", "From one slot to the next along a row "
+                               "(dx, dy), base frame")
+    place_row_pitch_mm: tuple = _f((80.0, 0.0), "mm", "From one row of the grid to the next "
+                                   "(dx, dy), base frame")
     on_stop: str = _f("hold", "", "What the gripper does on Stop", choices=("hold", "open"))
     step_timeout_s: float = _f(30.0, "s", "Longest time one pick step may take", minimum=1.0,
                                maximum=600.0)

@@ -1,4 +1,5 @@
-"""Pick panel: a Pick and a Measure button per model, the step list, cycle time, Stop.
+"""Pick panel: Pick, Pick all and Measure buttons per model, the step list, the current
+step and place slot, cycle time, Stop.
 
 The panel only shows and asks; ``app`` (``app/pick_wiring.py``) runs the sequence and
 calls :meth:`PickPanel.step_started`, :meth:`step_finished`, :meth:`set_cycle_time`
@@ -29,14 +30,18 @@ class PickPanel(QtWidgets.QGroupBox):
 
     Signals
     -------
-    pick_requested(str), measure_requested(str)
+    pick_requested(str), pick_all_requested(str), measure_requested(str)
         The model's name.
     stop_requested()
+    reset_slots_requested()
+        The operator emptied the place pattern.
     """
 
     pick_requested = QtCore.Signal(str)
+    pick_all_requested = QtCore.Signal(str)
     measure_requested = QtCore.Signal(str)
     stop_requested = QtCore.Signal()
+    reset_slots_requested = QtCore.Signal()
 
     def __init__(self, *, steps=(), parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__("Pick and place", parent)
@@ -45,6 +50,16 @@ class PickPanel(QtWidgets.QGroupBox):
         self._enabled_reason = ""
         self.pick_buttons: dict[str, QtWidgets.QPushButton] = {}
         self.measure_buttons: dict[str, QtWidgets.QPushButton] = {}
+        self.pick_all_buttons: dict[str, QtWidgets.QPushButton] = {}
+        self.step_label = QtWidgets.QLabel("step –")
+        self.step_label.setObjectName("pick_step")
+        self.slot_label = QtWidgets.QLabel("slot –")
+        self.slot_label.setObjectName("pick_slot")
+        self.reset_slots_button = QtWidgets.QPushButton("Reset slots")
+        self.reset_slots_button.setObjectName("pick_reset_slots")
+        self.reset_slots_button.setToolTip("The place pattern has been emptied: start again "
+                                           "at its first slot")
+        self.reset_slots_button.clicked.connect(self.reset_slots_requested)
         self.empty_label = QtWidgets.QLabel("no models: teach one first")
         self.empty_label.setObjectName("pick_no_models")
         self.rows_box = QtWidgets.QWidget()
@@ -76,12 +91,17 @@ class PickPanel(QtWidgets.QGroupBox):
         self._layout = lay
         lay.addWidget(self.step_list, 1)
         lay.addLayout(head)
+        where = QtWidgets.QHBoxLayout()
+        where.addWidget(self.step_label, 1)
+        where.addWidget(self.slot_label, 1)
+        where.addWidget(self.reset_slots_button)
+        lay.addLayout(where)
         lay.addWidget(self.status_label)
         self.set_steps(steps)
 
     # --- models -------------------------------------------------------------------------
     def set_models(self, names) -> None:
-        """One row per model name: [name] [Pick] [Measure]."""
+        """One row per model name: [name] [Pick] [Pick all] [Measure]."""
         names = tuple(str(n) for n in names)
         if names == self._names:
             return
@@ -92,7 +112,7 @@ class PickPanel(QtWidgets.QGroupBox):
         self._layout.replaceWidget(self.rows_box, box)
         self.rows_box.deleteLater()
         self.rows_box = box
-        self.pick_buttons, self.measure_buttons = {}, {}
+        self.pick_buttons, self.measure_buttons, self.pick_all_buttons = {}, {}, {}
         self._names = names
         self.empty_label.setVisible(not names)
         for row, name in enumerate(names, start=1):
@@ -105,10 +125,17 @@ class PickPanel(QtWidgets.QGroupBox):
             meas.setObjectName(f"measure_{name}")
             meas.setToolTip(f"Only the two views and the 3-D position of {name}, then back")
             meas.clicked.connect(lambda _=False, n=name: self.measure_requested.emit(n))
+            every = QtWidgets.QPushButton("Pick all")
+            every.setObjectName(f"pick_all_{name}")
+            every.setToolTip(f"Pick every {name} in view, nearest first, into the place "
+                             "pattern's next free slots, until none is left")
+            every.clicked.connect(lambda _=False, n=name: self.pick_all_requested.emit(n))
             grid.addWidget(label, row, 0)
             grid.addWidget(pick, row, 1)
-            grid.addWidget(meas, row, 2)
+            grid.addWidget(every, row, 2)
+            grid.addWidget(meas, row, 3)
             self.pick_buttons[name], self.measure_buttons[name] = pick, meas
+            self.pick_all_buttons[name] = every
         self._update_buttons()
 
     def set_available(self, reason: str = "") -> None:
@@ -122,7 +149,9 @@ class PickPanel(QtWidgets.QGroupBox):
 
     def _update_buttons(self) -> None:
         on = not self._running and not self._enabled_reason
-        for b in (*self.pick_buttons.values(), *self.measure_buttons.values()):
+        self.reset_slots_button.setEnabled(not self._running)
+        for b in (*self.pick_buttons.values(), *self.measure_buttons.values(),
+                  *self.pick_all_buttons.values()):
             b.setEnabled(on)
             if self._enabled_reason:
                 b.setToolTip(self._enabled_reason)
@@ -177,6 +206,12 @@ class PickPanel(QtWidgets.QGroupBox):
 
     def step_started(self, name: str) -> None:
         self._paint(name, "running")
+        self.step_label.setText(f"step {name}")
+
+    def set_slot(self, text: str) -> None:
+        """Where the object goes: the place pattern's slot ("slot 2 of 4 ...")."""
+        self.slot_label.setText(text or "slot –")
+        self.slot_label.setToolTip(text)
 
     def step_finished(self, name: str, outcome: str, detail: str) -> None:
         self._paint(name, outcome if outcome in _MARK else "failed", detail)

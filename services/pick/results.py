@@ -187,6 +187,8 @@ class PickResult:
         pattern).
     place_pattern : str
         The pattern the slot belongs to (``PlacePattern.key``), "" without one.
+    nothing_found : bool
+        View 1 showed no accepted instance of the model (for pick all: none is left).
     """
 
     kind: str
@@ -208,6 +210,7 @@ class PickResult:
     view_plan: object = None
     slot: int | None = None
     place_pattern: str = ""
+    nothing_found: bool = False
 
     @property
     def success(self) -> bool:
@@ -257,4 +260,5 @@ class PickResult:
             "place_x_mm": place[0], "place_y_mm": place[1], "place_z_mm": place[2],
             "calibration": m.calibration if m is not None else None,
             "details": json.dumps(details),
+            "slot": self.slot, "place_pattern": self.place_pattern or None,
         }

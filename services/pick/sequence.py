@@ -200,14 +200,20 @@ class PickSequence(QtCore.QObject):
         """Seconds since the running cycle started (0 when idle)."""
         return time.monotonic() - self._t0 if self._running else 0.0
 
-    def pick(self, model, *, place_mm=None, nearest: bool = False) -> bool:
+    def pick(self, model, *, place_mm=None, nearest: bool = False, slot: int | None = None,
+             place_pattern: str = "") -> bool:
         """Start a pick-and-place of ``model`` (a taught Model). False if one is running.
 
         ``place_mm`` overrides ``settings.pick.place_position_mm`` (x, y, surface z).
         With ``nearest``, of several instances in view 1 the one nearest the image
-        centre is taken (pick all), else the strongest.
+        centre is taken (pick all), else the strongest. ``slot`` and ``place_pattern``
+        name the place pattern's slot ``place_mm`` is; the result carries them once the
+        object has been let go there.
         """
-        return self._start("pick", PICK_STEPS, model, place_mm, nearest=nearest)
+        ok = self._start("pick", PICK_STEPS, model, place_mm, nearest=nearest)
+        if ok and self._running:
+            self._slot, self._pattern = slot, str(place_pattern or "")
+        return ok
 
     def measure(self, model) -> bool:
         """Steps 1-3 only (two views, 3-D position), then back to view 1's pose."""
@@ -248,6 +254,9 @@ class PickSequence(QtCore.QObject):
         self._pose0 = self._pose1 = self._pose2 = None
         self._views = None
         self._nearest = False
+        self._slot, self._pattern = None, ""
+        self._released = False
+        self._nothing_found = False
         self._t_settled = 0.0
         self._view1 = self._view2 = None
         self._det1 = None
@@ -354,7 +363,9 @@ class PickSequence(QtCore.QObject):
                          if self._kind == "pick" else None, self._held_force, self._held,
                          tuple(self._forces), self._place if self._kind == "pick" else None,
                          tuple(self._records), held_opening_mm=self._held_opening,
-                         view_plan=self._views)
+                         view_plan=self._views,
+                         slot=self._slot if self._released else None,
+                         place_pattern=self._pattern, nothing_found=self._nothing_found)
         if result == SUCCESS:
             self.log.emit("info", f"pick: {self._kind} of {self._model_name!r} done in "
                           f"{res.cycle_time_s:.2f} s")
@@ -503,6 +514,7 @@ class PickSequence(QtCore.QObject):
                 return
             ok = [d for d in dets if d.accepted]
             if not ok:
+                self._nothing_found = True
                 self._fail(self._not_found(self._model_name, dets, "view 1"))
                 return
             if self._nearest:
@@ -774,4 +786,8 @@ class PickSequence(QtCore.QObject):
     def _do_release(self) -> None:
         cmd = self.gripper.open_fingers()
         cmd.failed.connect(self._guard(lambda why: self._fail(why)))
-        cmd.done.connect(self._guard(lambda _r: self._advance("released")))
+        def released(_r) -> None:
+            self._released = True
+            self._advance("released" + (f" in slot {self._slot + 1}" if self._slot is not None
+                                        else ""))
+        cmd.done.connect(self._guard(released))

@@ -47,7 +47,44 @@ def test_the_file_holds_the_documented_schema(tmp_path):
     version = con.execute("PRAGMA user_version").fetchone()[0]
     con.close()
     assert cols == ["id", *[n for n, _ in COLUMNS]]
-    assert version == 1
+    assert version == 2
+
+
+def test_the_next_free_slot_is_remembered_across_runs_and_reset(tmp_path):
+    path = tmp_path / "runs.sqlite"
+    grid, row = "grid of 2 x 2 from (450, 250, 0) mm", "row of 3"
+    assert RunLog(path).next_slot(grid) == 0
+    for slot in (0, 1):
+        RunLog(path).append(_row(slot=slot, place_pattern=grid))
+    RunLog(path).append(_row(result="failed", failed_step="grip", error="grip: nothing held",
+                             place_pattern=grid))  # not put down: no slot
+    RunLog(path).append(_row(slot=0, place_pattern=row))
+    again = RunLog(path)  # another run, the same file
+    assert again.next_slot(grid) == 2 and again.next_slot(row) == 1
+    again.reset_slots(grid)
+    assert again.next_slot(grid) == 0 and again.next_slot(row) == 1
+    again.append(_row(slot=0, place_pattern=grid))
+    assert RunLog(path).next_slot(grid) == 1
+    rows = RunLog(path).recent()
+    assert [r["slot"] for r in rows] == [0, 0, None, 1, 0]
+
+
+def test_a_version_1_file_gains_the_slot_columns(tmp_path):
+    path = tmp_path / "runs.sqlite"
+    con = sqlite3.connect(path)
+    v1 = [(n, t) for n, t in COLUMNS if n not in ("slot", "place_pattern")]
+    con.execute("CREATE TABLE cycles (id INTEGER PRIMARY KEY AUTOINCREMENT, "
+                + ", ".join(f"{n} {t}" for n, t in v1) + ")")
+    con.execute("INSERT INTO cycles (started_at, kind, model, result, error, details) "
+                "VALUES ('2026-01-01T00:00:00', 'pick', 'clip', 'success', '', '{}')")
+    con.execute("PRAGMA user_version = 1")
+    con.commit()
+    con.close()
+    log = RunLog(path)
+    assert log.next_slot("grid") == 0
+    log.append(_row(slot=3, place_pattern="grid"))
+    assert log.next_slot("grid") == 4 and log.count() == 2
+    assert log.recent()[1]["slot"] is None
 
 
 @pytest.mark.parametrize("change, match", [
