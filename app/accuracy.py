@@ -39,6 +39,7 @@ import cv2
 import numpy as np
 
 from services.geometry import invert, rot_z, translation
+from services.progress import Progress
 from services.settings import load_settings
 from services.vision.stereo import (
     DegenerateGeometry,
@@ -232,12 +233,15 @@ def run_experiment(*, seed: int = 1, baseline_mm: float = 40.0, positions: int =
                    move_error_deg: float = 0.3, centres: str = "identify",
                    centre_noise_px: float = 0.2, min_colour_score: float = 120.0,
                    teach_depth_mm: float = TEACH_DEPTH_MM, calibration_views: int = 20,
-                   refine: bool = True) -> dict:
-    """Run the experiment; returns the JSON-ready report (see the module notes)."""
+                   refine: bool = True, progress=None) -> dict:
+    """Run the experiment; returns the JSON-ready report (see the module notes).
+    ``progress``: a :class:`services.progress.Progress` over the positions."""
     from app.calibrate import sim_calibration
     from services.sim.render import Renderer
     from services.sim.world import World, default_intrinsics
 
+    progress = progress or Progress(None, enabled=False)
+    progress.step("calibrating")
     calib = sim_calibration(seed=seed, n_views=calibration_views)
     intr, mount_cal = calib.camera.intrinsics, np.asarray(calib.hand_eye.T_flange_cam)
     world = World.random(seed)
@@ -252,6 +256,8 @@ def run_experiment(*, seed: int = 1, baseline_mm: float = 40.0, positions: int =
 
     rows = {name: [] for name, *_ in RUNS}
     for k, spec in enumerate(_plan(positions, depths, baseline_mm, intr, rng)):
+        progress.start_item()
+        progress.step("identifying in both views")
         t_cam1 = _camera_looking_at(p_true_base, spec["offset_cam"], tilt_deg=spec["tilt_deg"],
                                     azimuth_deg=spec["azimuth_deg"], roll_deg=spec["roll_deg"])
         flange1 = t_cam1 @ invert(mount_cal)           # commanded with the calibrated mount
@@ -291,6 +297,7 @@ def run_experiment(*, seed: int = 1, baseline_mm: float = 40.0, positions: int =
                         "disparity_px": res.disparity_px, "ray_gap_mm": res.ray_gap_mm,
                         "baseline_mm": res.baseline_mm})
             rows[name].append(row)
+        progress.finish_item(ok=all("error" not in r[-1] for r in rows.values()))
     return {
         "calibration": calib.summary(), "baseline_mm": baseline_mm, "seed": seed,
         "depths_mm": list(depths), "centres": centres, "ecc_refine": bool(refine and centres == "identify"),
@@ -421,7 +428,9 @@ def run(args: argparse.Namespace) -> int:
     rep = run_experiment(seed=args.seed, baseline_mm=baseline, positions=args.positions,
                          centres=args.centres, centre_noise_px=args.centre_noise,
                          min_colour_score=args.min_colour, teach_depth_mm=args.teach_depth,
-                         calibration_views=args.calibration_views, refine=args.refine)
+                         calibration_views=args.calibration_views, refine=args.refine,
+                         progress=(progress := Progress(args.positions, what="position")))
+    progress.close()
     print(json.dumps(rep, indent=1) if args.json else format_report(rep))
     met = all(r["met"] for r in rep["runs"] if r["has_target"])
     return 3 if (args.check and not met) else 0

@@ -24,6 +24,7 @@ import numpy as np
 
 from services import paths
 from services.geometry import invert, rot_z
+from services.progress import Progress
 from services.settings import load_settings
 from services.vision.calibration import (
     BoardSpec,
@@ -123,7 +124,8 @@ class SimCalibration:
 
 
 def sim_calibration(*, seed: int = 1, n_views: int = 20, board: BoardSpec | None = None,
-                    noise_sigma: float = 2.0, fix_k3: bool = True) -> SimCalibration:
+                    noise_sigma: float = 2.0, fix_k3: bool = True,
+                    progress=None) -> SimCalibration:
     """Calibrate the simulated camera and its mount from rendered chessboard views.
 
     Parameters
@@ -154,17 +156,26 @@ def sim_calibration(*, seed: int = 1, n_views: int = 20, board: BoardSpec | None
     renderer = Renderer(truth, noise_sigma=noise_sigma, rng=np.random.default_rng(seed))
     rng = np.random.default_rng(seed + 1000)
 
+    progress = progress or Progress(None, enabled=False)  # over the views rendered
+
     def shoot(flanges):
         # The simulator's physics: the camera sits where its true mount puts it.
-        return [(renderer.render(world, camera_pose(f)), f) for f in flanges]
+        out = []
+        for f in flanges:
+            progress.start_item()
+            out.append((renderer.render(world, camera_pose(f)), f))
+            progress.finish_item(ok=True)
+        return out
 
     # Pass 1 aims the flange (the mount is unknown) and gives a rough mount; pass 2
     # aims the camera with it so that the board fills the views; both passes are used.
     first = n_views // 2
     views = shoot(plan_board_views((cb.x, cb.y, 0.0), first, rng=rng))
+    progress.step("calibrating (pass 1)")
     camera, hand_eye = _calibrate(views, board, fix_k3)
     views += shoot(plan_board_views((cb.x, cb.y, 0.0), n_views - first, rng=rng,
                                     T_flange_cam=hand_eye.T_flange_cam))
+    progress.step("calibrating (pass 2)")
     camera, hand_eye, n_cam, n_he = _calibrate(views, board, fix_k3, counts=True)
 
     i = camera.intrinsics
@@ -221,8 +232,11 @@ def run(args: argparse.Namespace) -> int:
     board = BoardSpec(c.board_cols, c.board_rows, c.square_mm)
     try:
         res = sim_calibration(seed=args.seed, n_views=args.views, board=board,
-                              noise_sigma=args.noise, fix_k3=not args.free_k3)
+                              noise_sigma=args.noise, fix_k3=not args.free_k3,
+                              progress=(progress := Progress(args.views, what="view")))
+        progress.close()
     except (CalibrationError, ValueError) as exc:
+        progress.close()
         print(f"gripsight calibrate: {exc}")
         return 1
     if args.out is not None:

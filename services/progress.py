@@ -85,6 +85,10 @@ class Progress:
 
     def step(self, name: str) -> None:
         self._step = str(name)
+        self._draw(force=True)  # a step is news; only ``tick`` redraws are throttled
+
+    def tick(self) -> None:
+        """Redraw (elapsed time, time left), at most every ``min_interval_s``."""
         self._draw()
 
     def finish_item(self, *, ok: bool) -> None:
