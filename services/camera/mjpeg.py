@@ -92,6 +92,7 @@ class MjpegReader:
         self._resp: http.client.HTTPResponse | None = None
         self._boundary = b""
         self._boundary_read = False  # a body without Content-Length ended at one
+        self._closed_by_server = False  # ... at the closing one
 
     def open(self) -> None:
         u = urllib.parse.urlsplit(self.url)
@@ -152,6 +153,9 @@ class MjpegReader:
         """The next part, or None when the stream ended or stalled (then closed)."""
         if self._resp is None:
             return None
+        if self._closed_by_server:
+            self.close()
+            return None
         try:
             return self._read_part()
         except (OSError, EOFError, ValueError, http.client.HTTPException):
@@ -192,8 +196,7 @@ class MjpegReader:
             while True:
                 line = self._line()
                 if line.strip().startswith(b):
-                    if line.strip().startswith(b + b"--"):
-                        raise EOFError("the stream's closing boundary")
+                    self._closed_by_server = line.strip().startswith(b + b"--")
                     break
                 chunks.append(line)
                 total += len(line)
