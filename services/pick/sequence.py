@@ -561,7 +561,6 @@ class PickSequence(QtCore.QObject):
         if plan.recentre is None:
             self._advance("not needed")
             return
-        cal = self.calibration
         pose_from, det_from = self._pose1, self._det1
 
         def reached(pose: Pose, t_done: float) -> None:
@@ -579,13 +578,8 @@ class PickSequence(QtCore.QObject):
             if not ok:
                 self._fail(self._not_found(self._model_name, dets, "view 1 after re-centring"))
                 return
-            x = cal.T_flange_cam
             try:
-                seg = epipolar_segment(det_from.centre, intrinsics=cal.intrinsics,
-                                       T_base_cam1=pose_to_matrix(pose_from) @ x,
-                                       T_base_cam2=pose_to_matrix(pose) @ x,
-                                       z_range_mm=SEARCH_Z_MM)
-                det, _dist = choose_consistent(ok, seg)
+                det, _dist = self._consistent(ok, det_from, pose_from, pose)
             except PlanError as exc:
                 self._fail(f"after re-centring: {exc}")
                 return
@@ -604,6 +598,16 @@ class PickSequence(QtCore.QObject):
                           f"{self._views.describe()}")
         self._move(plan.recentre, reached)
 
+    def _consistent(self, candidates, det_from, pose_from: Pose, pose_to: Pose):
+        """The candidate nearest the epipolar segment of ``det_from`` seen at ``pose_from``
+        (raises PlanError when none is near)."""
+        cal = self.calibration
+        x = cal.T_flange_cam
+        seg = epipolar_segment(det_from.centre, intrinsics=cal.intrinsics,
+                               T_base_cam1=pose_to_matrix(pose_from) @ x,
+                               T_base_cam2=pose_to_matrix(pose_to) @ x, z_range_mm=SEARCH_Z_MM)
+        return choose_consistent(candidates, seg)
+
     def _do_move_D(self) -> None:  # noqa: N802 (the paper's D)
         plan = self._views
         if plan.along_camera_x:
@@ -619,20 +623,14 @@ class PickSequence(QtCore.QObject):
 
     def _do_identify_2(self) -> None:
         t_ref = self._t_settled
-        cal = self.calibration
 
         def seen(result, dets) -> None:
             ok = [d for d in dets if d.accepted]
             if not ok:
                 self._fail(self._not_found(self._model_name, dets, "view 2"))
                 return
-            x = cal.T_flange_cam
             try:
-                seg = epipolar_segment(self._det1.centre, intrinsics=cal.intrinsics,
-                                       T_base_cam1=pose_to_matrix(self._pose1) @ x,
-                                       T_base_cam2=pose_to_matrix(self._pose2) @ x,
-                                       z_range_mm=SEARCH_Z_MM)
-                det, dist = choose_consistent(ok, seg)
+                det, dist = self._consistent(ok, self._det1, self._pose1, self._pose2)
             except PlanError as exc:
                 self._fail(str(exc))
                 return
