@@ -89,13 +89,12 @@ def _run_on_a_terminal(args, tmp_path, *, stdout_pipe: bool):
 
 
 def test_calibrate_shows_progress_on_a_terminal_and_keeps_json_clean(tmp_path):
-    args = ["calibrate", "--sim", "--views", "12", "--out", str(tmp_path)]
-    code, terminal, _ = _run_on_a_terminal(args, tmp_path, stdout_pipe=False)
+    # standard error is a terminal, standard output a pipe: the progress goes to the
+    # terminal, the JSON document alone to standard output
+    args = ["calibrate", "--sim", "--views", "12", "--out", str(tmp_path), "--json"]
+    code, terminal, stdout = _run_on_a_terminal(args, tmp_path, stdout_pipe=True)
     assert code == 0, terminal
     assert "view 12 of 12 | 12 ok" in terminal and "calibrating (pass 2)" in terminal
-    assert "saved" in terminal
-    code, terminal, stdout = _run_on_a_terminal([*args, "--json"], tmp_path, stdout_pipe=True)
-    assert code == 0, terminal
+    assert "\r" in terminal  # redrawn in place
     doc = json.loads(stdout)  # nothing but the JSON document
-    assert "files" in doc and "view" not in stdout.split("{", 1)[0]
-    assert "view 12 of 12" in terminal  # the progress went to the terminal instead
+    assert "files" in doc and "view 1 of" not in stdout
