@@ -144,7 +144,10 @@ class MjpegReader:
             conn.close()
 
     def _line(self) -> bytes:
-        line = self._resp.readline(65537)
+        resp = self._resp  # close() from another thread may clear it at any time
+        if resp is None:
+            raise EOFError("the stream was closed")
+        line = resp.readline(65537)
         if not line:
             raise EOFError("the stream ended")
         return line
@@ -158,7 +161,8 @@ class MjpegReader:
             return None
         try:
             return self._read_part()
-        except (OSError, EOFError, ValueError, http.client.HTTPException):
+        except (OSError, EOFError, ValueError, AttributeError, http.client.HTTPException):
+            # AttributeError: the response was closed from another thread mid-read
             self.close()
             return None
 
@@ -188,7 +192,10 @@ class MjpegReader:
             n = int(length)
             if not 0 < n <= MAX_PART_BYTES:
                 raise ValueError(f"part Content-Length {n} out of range")
-            body = self._resp.read(n)
+            resp = self._resp
+            if resp is None:
+                raise EOFError("the stream was closed")
+            body = resp.read(n)
             if len(body) != n:
                 raise EOFError("the stream ended inside a part")
         else:
