@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 from services.accuracy import TEACH_DEPTH_MM, format_report, position_errors, run_experiment
+from services.progress import Progress
 from services.settings import load_settings
 
 __all__ = ["add_arguments", "run"]
@@ -65,7 +66,9 @@ def run(args: argparse.Namespace) -> int:
     rep = run_experiment(seed=args.seed, baseline_mm=baseline, positions=args.positions,
                          centres=args.centres, centre_noise_px=args.centre_noise,
                          min_colour_score=args.min_colour, teach_depth_mm=args.teach_depth,
-                         calibration_views=args.calibration_views, refine=args.refine)
+                         calibration_views=args.calibration_views, refine=args.refine,
+                         progress=(progress := Progress(args.positions, what="position")))
+    progress.close()
     print(json.dumps(rep, indent=1) if args.json else format_report(rep))
     if args.plot is not None and not _plot(rep, args.plot):
         print(f"gripsight accuracy: could not write {args.plot}", file=sys.stderr)

@@ -16,6 +16,7 @@ import numpy as np
 
 from services import paths
 from services.calibration.sim import sim_calibration
+from services.progress import Progress
 from services.settings import load_settings
 from services.vision.calibration import (
     BoardSpec,
@@ -55,8 +56,11 @@ def run(args: argparse.Namespace) -> int:
     board = BoardSpec(c.board_cols, c.board_rows, c.square_mm)
     try:
         res = sim_calibration(seed=args.seed, n_views=args.views, board=board,
-                              noise_sigma=args.noise, fix_k3=not args.free_k3)
+                              noise_sigma=args.noise, fix_k3=not args.free_k3,
+                              progress=(progress := Progress(args.views, what="view")))
+        progress.close()
     except (CalibrationError, ValueError) as exc:
+        progress.close()
         print(f"gripsight calibrate: {exc}")
         return 1
     if args.out is not None:

@@ -50,12 +50,15 @@ class HeadlessCell(ServiceCell):
     calibration : CellCalibration
     models : sequence of Model
         What the vision worker identifies.
+    camera_url : str, optional
+        Read the camera here instead of the simulator's own stream (a relay).
     """
 
-    def __init__(self, settings, sim, calibration, models, *, log=None) -> None:
+    def __init__(self, settings, sim, calibration, models, *, log=None,
+                 camera_url: str | None = None) -> None:
         from app.cell_wiring import cell_parts
 
-        super().__init__(settings, **cell_parts(settings, camera=sim.camera_url,
+        super().__init__(settings, **cell_parts(settings, camera=camera_url or sim.camera_url,
                                                 calibration=calibration, models=models),
                          log=log)
         self.sim = sim
@@ -202,41 +205,83 @@ def _object(truth: dict, name: str) -> dict | None:
     return next((o for o in truth["objects"] if o["name"] == name), None)
 
 
-def run_cycles(cell: HeadlessCell, model, *, cycles: int, seed: int, place_mm=None,
-               run_log=None, on_cycle=None) -> list[CycleReport]:
-    """``cycles`` pick-and-place cycles, each on a new scene ``seed + i``."""
+def cycle_report(index: int, scene_seed: int, res, before: dict | None, after: dict | None,
+                 place) -> CycleReport:
+    """A cycle's result beside the simulator's truth of the object before and after."""
+    true_top = None if before is None else (before["x"], before["y"],
+                                            before["z"] + before["height_mm"])
+    final = None if after is None else (after["x"], after["y"], after["z"])
+    err = None
+    if res.success and final is not None and not after["held"]:
+        err = float(np.linalg.norm(np.subtract(final, place)))
+    pos_err = None
+    if res.measurement is not None and true_top is not None:
+        pos_err = tuple(float(a - b) for a, b in zip(res.measurement.triangulation.base_mm,
+                                                      true_top, strict=True))
+    return CycleReport(index, scene_seed, res, true_top, final, err, pos_err,
+                       {"true_width_mm": None if before is None else before["width_mm"]})
+
+
+def follow_progress(sequence, progress):
+    """Show the sequence's current step on ``progress``; returns the disconnecting call."""
+    if progress is None:
+        return lambda: None
+    sequence.step_started.connect(progress.step)
+    return lambda: sequence.step_started.disconnect(progress.step)
+
+
+def home_for_setup(sim, settings) -> None:
+    """Put the simulated arm home when a failed cycle left it elsewhere (set-up, through
+    the control port: not a robot command)."""
     from services.geometry import Pose
 
+    truth = sim.truth()
+    if Pose(*truth["flange"]).distance_to(Pose(*settings.robot.home_pose)) > 0.5 \
+            or truth["moving"]:
+        sim.control("home")
+
+
+def run_cycles(cell: HeadlessCell, model, *, cycles: int, seed: int, place_mm=None,
+               run_log=None, on_cycle=None, layout: str = "paper",
+               progress=None) -> list[CycleReport]:
+    """``cycles`` pick-and-place cycles, each on a new scene ``seed + i`` of ``layout``.
+
+    The place is the next free slot of ``settings.pick.place_pattern`` (from
+    ``place_mm`` or the place position); the cycles end early when the pattern is full.
+    """
+    from services.pick.place_pattern import PlacePattern
+
     sim, s = cell.sim, cell.settings
-    place = tuple(place_mm) if place_mm is not None else tuple(s.pick.place_position_mm)
-    home = Pose(*s.robot.home_pose)
+    pattern = PlacePattern.from_settings(s.pick, origin_mm=place_mm)
     reports = []
-    for i in range(cycles):
-        scene_seed = seed + i
-        truth = sim.truth()
-        if Pose(*truth["flange"]).distance_to(home) > 0.5 or truth["moving"]:
-            sim.control("home")  # set-up after a failed cycle, not a robot command
-        sim.control("scene", seed=scene_seed)
-        before = _object(sim.truth(), model.name)
-        res = cell.run_cycle(model, place_mm=place)
-        if run_log is not None:
-            run_log.append(res.to_row())
-        after = _object(sim.truth(), model.name)
-        true_top = None if before is None else (before["x"], before["y"],
-                                                before["z"] + before["height_mm"])
-        final = None if after is None else (after["x"], after["y"], after["z"])
-        err = None
-        if res.success and final is not None and not after["held"]:
-            err = float(np.linalg.norm(np.subtract(final, place)))
-        pos_err = None
-        if res.measurement is not None and true_top is not None:
-            pos_err = tuple(float(a - b) for a, b in zip(res.measurement.triangulation.base_mm,
-                                                          true_top, strict=True))
-        rep = CycleReport(i, scene_seed, res, true_top, final, err, pos_err,
-                          {"true_width_mm": None if before is None else before["width_mm"]})
-        reports.append(rep)
-        if on_cycle is not None:
-            on_cycle(rep)
+    unfollow = follow_progress(cell.sequence, progress)
+    try:
+        for i in range(cycles):
+            slot = run_log.next_slot(pattern.key) if run_log is not None and \
+                pattern.n_slots is not None else 0
+            if pattern.n_slots is not None and slot >= pattern.n_slots:
+                cell._on_log("error", f"pick: the place pattern is full ({pattern.describe()}); "
+                             f"{i} of {cycles} cycles run; reset the slots to go on")
+                break
+            place = pattern.position(slot)
+            scene_seed = seed + i
+            home_for_setup(sim, s)
+            sim.control("scene", seed=scene_seed, layout=layout)
+            before = _object(sim.truth(), model.name)
+            if progress is not None:
+                progress.start_item()
+            res = cell.run_cycle(model, place_mm=place, slot=slot, place_pattern=pattern.key)
+            if run_log is not None:
+                run_log.append(res.to_row())
+            rep = cycle_report(i, scene_seed, res, before, _object(sim.truth(), model.name),
+                               place)
+            if progress is not None:
+                progress.finish_item(ok=rep.placed)
+            reports.append(rep)
+            if on_cycle is not None:
+                on_cycle(rep)
+    finally:
+        unfollow()
     return reports
 
 
@@ -252,7 +297,13 @@ def summarise(reports: list[CycleReport]) -> dict:
             if r.result.held and r.result.held_opening_mm is not None
             and r.extra.get("true_width_mm") is not None]
     failures: dict[str, int] = {}
+    baselines: dict[str, int] = {}
     for r in reports:
+        vp = r.result.view_plan
+        if vp is not None:
+            key = ("re-centred, " if vp.recentre is not None else "") + \
+                f"{vp.baseline_mm:.0f} mm at {vp.direction_deg:+.0f} deg"
+            baselines[key] = baselines.get(key, 0) + 1
         if not r.placed:
             key = r.result.failed_step or "placed too far"
             failures[key] = failures.get(key, 0) + 1
@@ -265,7 +316,8 @@ def summarise(reports: list[CycleReport]) -> dict:
             "worst_position_error_mm": round(float(np.max(pos)), 3) if pos else None,
             "median_opening_over_width_mm": round(statistics.median(wide), 2) if wide else None,
             "worst_opening_over_width_mm": round(max(wide), 2) if wide else None,
-            "failures_by_step": failures}
+            "failures_by_step": failures,
+            "baselines_chosen": dict(sorted(baselines.items(), key=lambda kv: -kv[1]))}
 
 
 # -------------------------------------------------------------------------------- CLI
@@ -288,6 +340,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="scene seed of the first cycle (cycle i uses seed + i; default: "
                         "settings sim.seed)")
     p.add_argument("--cycles", type=int, default=1, help="cycles to run, each on a new scene")
+    p.add_argument("--all", action="store_true",
+                   help="pick every instance of the model on one scene, nearest first, into "
+                        "the place pattern's next free slots, until none is left")
+    p.add_argument("--pattern", choices=("single", "row", "grid"), default=None,
+                   help="place pattern (default: settings pick.place_pattern; a row or grid "
+                        "of pick.place_cols x pick.place_rows slots)")
+    p.add_argument("--reset-slots", action="store_true",
+                   help="empty the place pattern's slots first (its next free slot is kept "
+                        "in the run log across runs)")
+    p.add_argument("--scene", choices=("paper", "border", "yellow4"), default="paper",
+                   help="simulated scene layout: the paper's scene, the same with the target "
+                        "near the image border (side or corner by seed), or four yellow clips "
+                        "and the white clip")
     p.add_argument("--settings", type=Path, default=None,
                    help="settings file (default: the user's config directory)")
 
@@ -327,17 +392,24 @@ def run(args: argparse.Namespace) -> int:
         settings = with_value(settings, "robot.kind", args.robot)
     if args.gripper:
         settings = with_value(settings, "gripper.kind", args.gripper)
+    if args.pattern:
+        settings = with_value(settings, "pick.place_pattern", args.pattern)
     return pick_on_sim(settings, args.model, place=args.place, seed=args.seed,
-                       cycles=args.cycles, as_json=args.json)
+                       cycles=args.cycles, as_json=args.json, layout=args.scene,
+                       pick_all=args.all, reset_slots=args.reset_slots)
 
 
 def pick_on_sim(settings, model_name: str, *, place=None, seed=None, cycles: int = 1,
                 as_json: bool = False, out=None, teach_turn_deg: float = 0.0,
-                teach_margin: float | None = None) -> int:
-    """Start a simulated cell and run ``cycles`` pick-and-place cycles; print the result.
+                teach_margin: float | None = None, layout: str = "paper",
+                pick_all: bool = False, reset_slots: bool = False, progress=None) -> int:
+    """Start a simulated cell and run ``cycles`` pick-and-place cycles (or, with
+    ``pick_all``, pick every instance on scene ``seed``); print the result.
 
     A model not in the library is taught first (:func:`teach_from_sim`, with
-    ``teach_turn_deg`` and ``teach_margin``: a loose box around a turned object)."""
+    ``teach_turn_deg`` and ``teach_margin``: a loose box around a turned object).
+    Progress goes to ``progress`` (default: a :class:`services.progress.Progress` on
+    standard error, shown only when that is a terminal)."""
     from PySide6 import QtCore
 
     from services.paths import library_dir
@@ -389,15 +461,37 @@ def pick_on_sim(settings, model_name: str, *, place=None, seed=None, cycles: int
             notes.append(msg)
             if not as_json:
                 print(msg, file=out, flush=True)
+        from services.pick.place_pattern import PlacePattern
+        from services.progress import Progress
+
+        pattern = PlacePattern.from_settings(settings.pick, origin_mm=place)
+        run_log = RunLog()
+        if reset_slots:
+            run_log.reset_slots(pattern.key)
+        if progress is None:
+            progress = Progress(None if pick_all else cycles, what="cycle")
+
+        def printed(rep) -> None:
+            progress.clear()
+            _print_cycle(rep)
         t0 = time.monotonic()
-        reports = run_cycles(cell, model, cycles=cycles, seed=seed, place_mm=place,
-                             run_log=RunLog(),
-                             on_cycle=None if as_json else _print_cycle)
+        if pick_all:
+            outcome, reports, unmoved = run_pick_all(
+                cell, model, pattern=pattern, run_log=run_log, seed=seed, layout=layout,
+                progress=progress, on_cycle=None if as_json else printed)
+        else:
+            reports = run_cycles(cell, model, cycles=cycles, seed=seed, place_mm=place,
+                                 run_log=run_log, layout=layout, progress=progress,
+                                 on_cycle=None if as_json else printed)
         wall = time.monotonic() - t0
+        progress.close()
     finally:
         if cell is not None:
             cell.close()
         sim.stop()
+    if pick_all:
+        return _report_all(outcome, reports, unmoved, pattern, model_name, taught, notes,
+                           wall, as_json, out)
     summary = summarise(reports)
     summary["wall_time_s"] = round(wall, 1)
     if as_json:
@@ -411,4 +505,116 @@ def pick_on_sim(settings, model_name: str, *, place=None, seed=None, cycles: int
         print(f"{s['succeeded']} of {s['cycles']} cycles placed the object within "
               f"{PLACE_TOLERANCE_MM:g} mm; median cycle time {s['median_cycle_time_s']} s; "
               f"worst place error {s['worst_place_error_mm']} mm", file=out)
-    return 0 if summary["succeeded"] == len(reports) else 1
+    return 0 if summary["succeeded"] == len(reports) == cycles else 1
+
+
+def _report_all(outcome, reports, unmoved, pattern, model_name, taught, notes, wall,
+                as_json, out) -> int:
+    doc = summarise_all(outcome, reports, unmoved, pattern)
+    doc["wall_time_s"] = round(wall, 1)
+    if as_json:
+        print(json.dumps({"model": model_name, "taught": taught, "notes": notes,
+                          "pick_all": doc, "cycles": [r.to_dict() | {
+                              "object": r.extra.get("object"), "slot": r.extra.get("slot")}
+                              for r in reports]}, indent=2), file=out)
+    else:
+        print(f"pick all: {outcome.message}; place pattern: {doc['pattern']}", file=out)
+        for s in doc["slots"]:
+            print(f"  {s['object']}: slot {s['slot'] + 1}, place error "
+                  f"{s['place_error_mm']} mm", file=out)
+        print(f"  left where they were: {', '.join(unmoved) or 'none'}", file=out)
+    return 0 if outcome.success else 1
+
+
+# --------------------------------------------------------------------------- pick all
+# ``gripsight pick MODEL --sim --all``: pick every instance on one simulated scene. The
+# wiring of :class:`services.pick.pick_all.PickAll` on a :class:`HeadlessCell`, and the
+# report beside the simulator's truth (for the report only, as for ``--cycles``): which
+# object each cycle moved, where it ended against its slot, and whether anything else on
+# the table moved.
+
+#: An object that moved less than this counts as left where it was, mm.
+UNMOVED_MM = 0.5
+
+
+def _objects(truth: dict) -> dict[str, dict]:
+    return {o["name"]: o for o in truth["objects"]}
+
+
+def _moved(before: dict, after: dict) -> float:
+    return math.hypot(after["x"] - before["x"], after["y"] - before["y"])
+
+
+def run_pick_all(cell, model, *, pattern, run_log=None, seed: int, layout: str = "paper",
+                 progress=None, on_cycle=None, timeout_s: float | None = None):
+    """Lay out scene ``seed`` and pick every ``model`` on it into ``pattern``.
+
+    Returns ``(outcome, reports, unmoved)``: the :class:`PickAllOutcome`, one
+    :class:`CycleReport` per cycle (the object it moved, its slot as the place), and
+    the names of the objects that ended where they started.
+    """
+    from services.pick.pick_all import PickAll
+
+    sim = cell.sim
+    home_for_setup(sim, cell.settings)
+    sim.control("scene", seed=seed, layout=layout)
+    start = _objects(sim.truth())
+    runner = PickAll(cell.sequence, pattern=pattern, run_log=run_log, vision=cell.vision[1])
+    reports, box = [], []
+    state = {"before": start, "place": None}
+
+    def started(n: int, slot: int, _name: str) -> None:
+        state["before"] = _objects(sim.truth())
+        state["place"] = pattern.position(slot if pattern.n_slots is not None else 0)
+        if progress is not None:
+            progress.start_item()
+
+    def finished(res) -> None:
+        if run_log is not None:
+            run_log.append(res.to_row())
+        before, after = state["before"], _objects(sim.truth())
+        moved = [(n, _moved(before[n], after[n])) for n in before if n in after]
+        name = max(moved, key=lambda m: m[1])[0] if moved else None
+        if name is not None and _moved(before[name], after[name]) < UNMOVED_MM:
+            name = None  # nothing moved (view 1 found none, or a failure before the grip)
+        rep = cycle_report(len(reports), seed, res, before.get(name), after.get(name),
+                           state["place"])
+        rep.extra["object"] = name
+        rep.extra["slot"] = res.slot
+        reports.append(rep)
+        if progress is not None:
+            progress.finish_item(ok=res.success)
+        if on_cycle is not None:
+            on_cycle(rep)
+
+    runner.cycle_started.connect(started)
+    runner.cycle_finished.connect(finished)
+    runner.finished.connect(box.append)
+    unfollow = follow_progress(cell.sequence, progress)
+    try:
+        if not runner.start(model):
+            raise RuntimeError("a pick is already running")
+        limit = timeout_s or 100 * cell.settings.pick.step_timeout_s
+        if not wait_until(cell.app, lambda: bool(box), limit):
+            runner.stop(f"the run did not end in {limit:g} s")
+            wait_until(cell.app, lambda: bool(box), 5.0)
+    finally:
+        unfollow()
+        cell.sequence.finished.disconnect(runner._on_cycle)
+        cell.vision[1].identified.disconnect(runner._on_vision)
+    end = _objects(sim.truth())
+    unmoved = sorted(n for n in start if n in end and _moved(start[n], end[n]) < UNMOVED_MM)
+    return box[0], reports, unmoved
+
+
+def summarise_all(outcome, reports, unmoved, pattern) -> dict:
+    placed = [r for r in reports if r.extra.get("slot") is not None]
+    return {"end": outcome.end, "message": outcome.message, "picked": outcome.picked,
+            "cycles": len(reports), "pattern": pattern.describe(),
+            "slots": [{"object": r.extra.get("object"), "slot": r.extra.get("slot"),
+                       "place_mm": list(r.result.place_mm),
+                       "final_mm": None if r.final_position_mm is None
+                       else [round(v, 2) for v in r.final_position_mm],
+                       "place_error_mm": None if r.place_error_mm is None
+                       else round(r.place_error_mm, 3)} for r in placed],
+            "unmoved": unmoved}

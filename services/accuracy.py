@@ -37,6 +37,7 @@ import cv2
 import numpy as np
 
 from services.geometry import invert, rot_z, translation
+from services.progress import Progress
 from services.vision.stereo import (
     DegenerateGeometry,
     StereoPosition,
@@ -230,12 +231,15 @@ def run_experiment(*, seed: int = 1, baseline_mm: float = 40.0, positions: int =
                    move_error_deg: float = 0.3, centres: str = "identify",
                    centre_noise_px: float = 0.2, min_colour_score: float = 120.0,
                    teach_depth_mm: float = TEACH_DEPTH_MM, calibration_views: int = 20,
-                   refine: bool = True) -> dict:
-    """Run the experiment; returns the JSON-ready report (see the module notes)."""
+                   refine: bool = True, progress=None) -> dict:
+    """Run the experiment; returns the JSON-ready report (see the module notes).
+    ``progress``: a :class:`services.progress.Progress` over the positions."""
     from services.calibration.sim import sim_calibration
     from services.sim.render import Renderer
     from services.sim.world import World, default_intrinsics
 
+    progress = progress or Progress(None, enabled=False)
+    progress.step("calibrating")
     calib = sim_calibration(seed=seed, n_views=calibration_views)
     intr, mount_cal = calib.camera.intrinsics, np.asarray(calib.hand_eye.T_flange_cam)
     world = World.random(seed)
@@ -250,6 +254,8 @@ def run_experiment(*, seed: int = 1, baseline_mm: float = 40.0, positions: int =
 
     rows = {name: [] for name, *_ in RUNS}
     for k, spec in enumerate(_plan(positions, depths, baseline_mm, intr, rng)):
+        progress.start_item()
+        progress.step("identifying in both views")
         t_cam1 = _camera_looking_at(p_true_base, spec["offset_cam"], tilt_deg=spec["tilt_deg"],
                                     azimuth_deg=spec["azimuth_deg"], roll_deg=spec["roll_deg"])
         flange1 = t_cam1 @ invert(mount_cal)           # commanded with the calibrated mount
@@ -289,6 +295,7 @@ def run_experiment(*, seed: int = 1, baseline_mm: float = 40.0, positions: int =
                         "disparity_px": res.disparity_px, "ray_gap_mm": res.ray_gap_mm,
                         "baseline_mm": res.baseline_mm})
             rows[name].append(row)
+        progress.finish_item(ok=all("error" not in r[-1] for r in rows.values()))
     return {
         "calibration": calib.summary(), "baseline_mm": baseline_mm, "seed": seed,
         "depths_mm": list(depths), "centres": centres, "ecc_refine": bool(refine and centres == "identify"),

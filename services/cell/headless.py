@@ -106,19 +106,21 @@ class HeadlessCell:
                                f"{'frames' if self.camera_ok() else 'no frames'}")
 
     def frame_after(self, t: float, timeout_s: float = 5.0):
-        """The first captured frame with a timestamp after ``t`` (monotonic s)."""
+        """The first captured frame exposed after ``t`` (monotonic s)."""
         latest = self.capture[1].latest
-        if not wait_until(self.app, lambda: (f := latest()) is not None and f.timestamp > t,
+        if not wait_until(self.app, lambda: (f := latest()) is not None and f.exposed > t,
                           timeout_s):
             raise RuntimeError(f"no camera frame within {timeout_s:g} s")
         return latest()
 
-    def run_cycle(self, model, *, place_mm=None, kind: str = "pick", timeout_s: float | None = None):
+    def run_cycle(self, model, *, place_mm=None, kind: str = "pick", timeout_s: float | None = None,
+                  slot: int | None = None, place_pattern: str = ""):
         """Run one pick (or measurement) to its end; returns the PickResult."""
         box: list = []
         self.sequence.finished.connect(box.append)
         try:
-            started = (self.sequence.pick(model, place_mm=place_mm) if kind == "pick"
+            started = (self.sequence.pick(model, place_mm=place_mm, slot=slot,
+                                          place_pattern=place_pattern) if kind == "pick"
                        else self.sequence.measure(model))
             if not started:
                 raise RuntimeError("a cycle is already running")
