@@ -46,7 +46,7 @@ class CameraServer:
     Parameters
     ----------
     cell : services.sim.cell.Cell
-        Gives ``lock`` and ``world``.
+        Gives ``lock``, ``world`` and ``light_gains()``.
     host : str
     port : int
         0 for an ephemeral port.
@@ -135,9 +135,10 @@ class CameraServer:
         """Render and encode one frame from the current state; returns the JPEG."""
         with self._cell.lock:
             world = self._cell.world.copy()
+            gains = self._cell.light_gains()  # exposure, white balance, AWB now
         t_flange = world.T_base_flange
         t0 = time.perf_counter()
-        img = self.renderer.render(world, t_flange @ DEFAULT_MOUNT)
+        img = self.renderer.render(world, t_flange @ DEFAULT_MOUNT, gains=gains)
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
         if not ok:
             raise RuntimeError("JPEG encoding failed")

@@ -17,6 +17,7 @@ import numpy as np
 from services.geometry import Pose, matrix_to_pose, pose_to_matrix
 from services.sim.camera_server import CameraServer
 from services.sim.control import ControlServer
+from services.sim.light import Light
 from services.sim.world import DEFAULT_MOUNT, GRIPPER_TCP_MM, HOME_POSE, World, default_intrinsics
 
 __all__ = ["Cell", "CellError", "SIM_ROBOTS", "SIM_GRIPPERS"]
@@ -74,18 +75,27 @@ class Cell:
     robot_kind, gripper_kind : str
         Which simulated controller stands in for each device (:data:`SIM_ROBOTS`,
         :data:`SIM_GRIPPERS`).
+    light : Light, optional
+        Exposure, light colour and white balance of the camera (:mod:`services.sim.light`);
+        changed at run time with :meth:`set_light` (the control port's ``light``).
+    plain_blocks : bool
+        Put the texture-poor blocks (``world.PLAIN_BLOCKS``) in every scene.
     """
 
     def __init__(self, seed: int = 1, *, fps: float = 25.0, host: str = "127.0.0.1",
                  robot_port: int = 0, camera_port: int = 0, control_port: int = 0,
                  n_distractors: int = 3, robot_kind: str = "line",
-                 gripper_kind: str = "sentence") -> None:
+                 gripper_kind: str = "sentence", light: Light | None = None,
+                 plain_blocks: bool = False) -> None:
         robot_cls = _device_class(SIM_ROBOTS, "robot", robot_kind)
         gripper_cls = _device_class(SIM_GRIPPERS, "gripper", gripper_kind)
         self.robot_kind, self.gripper_kind = robot_kind, gripper_kind
         self.lock = threading.RLock()
         self.seed = int(seed)
-        self.world = World.random(self.seed, n_distractors=n_distractors)
+        self.light = light or Light()
+        self.plain_blocks = bool(plain_blocks)
+        self.world = World.random(self.seed, n_distractors=n_distractors,
+                                  plain_blocks=self.plain_blocks)
         self.world.set_flange(pose_to_matrix(HOME_POSE))
         self.robot = robot_cls(self, host=host, port=robot_port)
         self.gripper = gripper_cls(self)
@@ -156,6 +166,7 @@ class Cell:
                 "chessboard": cb,
                 "mode": w.mode,
                 "seed": w.seed,
+                "light": self.light.to_dict(time.monotonic() - self.started_at),
                 "time": time.time(),
                 "monotonic": time.monotonic(),
             }
@@ -167,15 +178,30 @@ class Cell:
 
     # --- test set-up -------------------------------------------------------------------
 
-    def new_scene(self, seed: int, *, n_distractors: int = 3) -> None:
-        """Re-randomise the objects; the gripper is reset open and empty; mode is kept."""
-        world = World.random(seed, n_distractors=n_distractors)
+    def new_scene(self, seed: int, *, n_distractors: int = 3,
+                  plain_blocks: bool | None = None) -> None:
+        """Re-randomise the objects; the gripper is reset open and empty; mode is kept.
+        ``plain_blocks`` None keeps the cell's choice (``--plain-blocks``)."""
+        world = World.random(seed, n_distractors=n_distractors,
+                             plain_blocks=self.plain_blocks if plain_blocks is None
+                             else bool(plain_blocks))
         with self.lock:
             world.set_flange(self.world.T_base_flange)
             world.set_mode(self.world.mode)
             self.world = world
             self.gripper.reset()
         log.info("new scene, seed %d", seed)
+
+    def set_light(self, **changes) -> Light:
+        """Change the light (fields of :class:`services.sim.light.Light`); returns it."""
+        with self.lock:
+            self.light = self.light.with_changes(**changes)
+            log.info("light: %s", self.light.to_dict())
+            return self.light
+
+    def light_gains(self) -> np.ndarray:
+        """(3,) B, G, R gains of the camera's frame now (auto white balance included)."""
+        return self.light.gains_at(time.monotonic() - self.started_at)
 
     def _forget_if_held(self, name: str) -> None:
         if self.gripper.held is not None and self.gripper.held.name == name:

@@ -73,6 +73,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="print one JSON line with the endpoints on stdout when ready")
     parser.add_argument("--exit-with-parent", action="store_true",
                         help="shut down when the parent process goes away (used by SimProcess)")
+    parser.add_argument("--exposure", type=float, default=1.0,
+                        help="camera exposure gain (default 1; 0.1..4)")
+    parser.add_argument("--white-balance", type=float, default=None, metavar="K",
+                        help="camera white-balance setting, K (default: balanced for the light)")
+    parser.add_argument("--light-colour", type=float, default=5500.0, metavar="K",
+                        help="colour temperature of the light, K (default 5500, neutral)")
+    parser.add_argument("--wb-gains", type=float, nargs=3, default=None, metavar=("B", "G", "R"),
+                        help="explicit white-balance channel gains (override --white-balance)")
+    parser.add_argument("--awb-drift", type=float, default=0.0, metavar="FRACTION",
+                        help="auto white balance drifting by up to this fraction (e.g. 0.06)")
+    parser.add_argument("--plain-blocks", action="store_true",
+                        help="put the texture-poor plain blocks in every scene")
     parser.add_argument("--log-level", default="INFO",
                         choices=["DEBUG", "INFO", "WARNING", "ERROR"], help="stderr log level")
 
@@ -101,13 +113,22 @@ def run(args: argparse.Namespace) -> int:
               "(pass --allow-remote to expose the unauthenticated cell)", file=sys.stderr)
         return 2
     from services.sim.cell import Cell  # heavy imports after argument checks
+    from services.sim.light import Light, LightError
 
+    try:
+        light = Light(exposure=args.exposure, light_k=args.light_colour,
+                      white_balance_k=args.white_balance,
+                      gains=None if args.wb_gains is None else tuple(args.wb_gains),
+                      awb_drift=args.awb_drift)
+    except LightError as exc:
+        print(f"gripsight sim: {exc}", file=sys.stderr)
+        return 2
     t0 = time.monotonic()
     try:
         cell = Cell(args.seed, fps=args.fps, host=args.host, robot_port=args.robot_port,
                     camera_port=args.camera_port, control_port=args.control_port,
                     n_distractors=args.n_distractors, robot_kind=args.robot,
-                    gripper_kind=args.gripper)
+                    gripper_kind=args.gripper, light=light, plain_blocks=args.plain_blocks)
     except (OSError, ValueError) as exc:
         print(f"gripsight sim: cannot start the cell: {exc}", file=sys.stderr)
         return 1

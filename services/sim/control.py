@@ -66,8 +66,33 @@ def _scene(cell, req):
     seed = _int(req, "seed")
     if seed < 0:
         raise _Refused(f"'seed' must be >= 0, got {seed}")
-    cell.new_scene(seed, n_distractors=_int(req, "n_distractors", default=3))
+    plain = _flag(req, "plain_blocks") if "plain_blocks" in req else None
+    cell.new_scene(seed, n_distractors=_int(req, "n_distractors", default=3),
+                   plain_blocks=plain)
     return {}
+
+
+_LIGHT_NUMBERS = ("exposure", "light_k", "white_balance_k", "awb_drift", "awb_period_s")
+
+
+def _light(cell, req):
+    """Change the light: any of exposure, light_k, white_balance_k (null = balanced for
+    the light), gains ([B, G, R] or null), awb_drift, awb_period_s; none = just report."""
+    changes = {}
+    for key in _LIGHT_NUMBERS:
+        if key in req:
+            if key == "white_balance_k" and req[key] is None:
+                changes[key] = None
+            else:
+                changes[key] = _num(req, key)
+    if "gains" in req:
+        g = req["gains"]
+        if g is not None and (not isinstance(g, list) or len(g) != 3):
+            raise _Refused(f"'gains' must be [B, G, R] or null, got {g!r}")
+        changes["gains"] = None if g is None else [_num({"v": v}, "v") for v in g]
+    light = cell.set_light(**changes) if changes else cell.light
+    return {"light": light.to_dict(), "channel_gains_bgr":
+            [round(float(v), 4) for v in cell.light_gains()]}
 
 
 def _place(cell, req):
@@ -146,7 +171,7 @@ def _ping(cell, req):
 
 
 COMMANDS = {
-    "ping": _ping, "truth": _truth, "stats": _stats, "scene": _scene, "place": _place,
+    "ping": _ping, "truth": _truth, "light": _light, "stats": _stats, "scene": _scene, "place": _place,
     "remove": _remove, "mode": _mode, "home": _home, "teleport": _teleport,
     "robot_server": _robot_server, "robot_mute": _robot_mute, "gripper_inject": _gripper_inject,
     "gripper_fault": _gripper_fault, "gripper_mute": _gripper_mute,

@@ -325,7 +325,8 @@ class Renderer:
         self._cache_key, self._cache_clean = key, out
         return out
 
-    def render(self, world: World, T_base_cam: np.ndarray) -> np.ndarray:
+    def render(self, world: World, T_base_cam: np.ndarray, *,
+               gains: np.ndarray | None = None) -> np.ndarray:
         """One camera frame of ``world`` seen from ``T_base_cam``.
 
         Parameters
@@ -334,6 +335,10 @@ class Renderer:
             The scene (not modified).
         T_base_cam : (4, 4) float64
             Camera pose in the base frame (OpenCV camera axes).
+        gains : (3,) float, keyword-only, optional
+            Per-channel B, G, R gains of the light and the camera's exposure and white
+            balance (:meth:`services.sim.light.Light.gains_at`), applied before the
+            sensor noise and clipped to 0-255 like a sensor's output; None = 1.
 
         Returns
         -------
@@ -341,6 +346,13 @@ class Renderer:
             BGR image, lens-distorted, with sensor noise; a new array each call.
         """
         clean = self.render_clean(world, T_base_cam)
+        if gains is not None:
+            g = np.asarray(gains, dtype=np.float64).reshape(-1)
+            if g.shape != (3,) or not np.all(np.isfinite(g)) or np.any(g < 0):
+                raise RenderError(f"gains must be three finite non-negative numbers, got "
+                                  f"{gains!r}")
+            if not np.all(g == 1.0):
+                clean = cv2.transform(clean, np.diag(g).astype(np.float32))
         if self._noise_pos is None:
             return clean.copy()
         h, w = clean.shape[:2]

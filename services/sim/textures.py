@@ -20,6 +20,7 @@ import numpy as np
 __all__ = [
     "PX_PER_MM",
     "print_pattern",
+    "plain_surface",
     "tint",
     "table_texture",
     "chessboard_texture",
@@ -128,6 +129,18 @@ def print_pattern(seed: int, width_px: int, height_px: int) -> np.ndarray:
     if width_px < 16 or height_px < 16:
         raise ValueError(f"a print needs at least 16 x 16 px, got {width_px} x {height_px}")
     return _print_pattern_cached(int(seed), int(width_px), int(height_px))
+
+
+@functools.lru_cache(maxsize=8)
+def plain_surface(seed: int, width_px: int, height_px: int) -> np.ndarray:
+    """A plain, unprinted face: grey 250 with a faint low-frequency mottle (+-2 levels),
+    (height_px, width_px) uint8, read-only; tint it like a print."""
+    rng = np.random.default_rng(seed)
+    low = rng.normal(0, 1, (max(2, height_px // 60), max(2, width_px // 60))).astype(np.float32)
+    low = cv2.resize(low, (width_px, height_px), interpolation=cv2.INTER_CUBIC)
+    out = np.clip(250.0 + 1.5 * low, 0, 255).astype(np.uint8)
+    out.setflags(write=False)
+    return out
 
 
 def tint(grey: np.ndarray, bgr: tuple[int, int, int]) -> np.ndarray:

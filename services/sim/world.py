@@ -49,6 +49,7 @@ __all__ = [
     "Chessboard",
     "World",
     "WorldError",
+    "PLAIN_BLOCKS",
 ]
 
 HOME_POSE = Pose(450.0, 0.0, 400.0, 180.0, 0.0, 0.0)
@@ -118,14 +119,29 @@ _DISTRACTORS = (
     _Kind("purple_block", "purple", (150, 60, 125), (36.0, 50.0, 20.0), 6006),
     _Kind("cyan_strip", "cyan", (205, 200, 45), (24.0, 80.0, 4.0), 7007),
 )
+#: Texture-poor objects: one flat colour with a faint mottle (print_seed seeds it), no
+#: print, so feature detectors find almost nothing on them. Low, so that their side
+#: faces (the same hue, darker) add little to their outline seen from above. In a
+#: scene only when asked (``World.random(..., plain_blocks=True)``, ``gripsight sim
+#: --plain-blocks``): adding them to the default scenes would move other objects.
+_PLAIN = (
+    _Kind("plain_block", "magenta", (120, 35, 165), (36.0, 56.0, 12.0), 8008),
+    _Kind("plain_white_block", "white", (232, 234, 235), (44.0, 44.0, 12.0), 9009),
+)
+#: Names of the plain (texture-poor) objects.
+PLAIN_BLOCKS = tuple(k.name for k in _PLAIN)
 
 
 @functools.lru_cache(maxsize=16)
 def _texture_for(kind: _Kind) -> np.ndarray:
     """The kind's tinted print (cached and read-only: every scene shares it)."""
     w, l_, _ = kind.size_mm
-    grey = textures.print_pattern(kind.print_seed, int(round(w * textures.PX_PER_MM)),
-                                  int(round(l_ * textures.PX_PER_MM)))
+    size = (int(round(w * textures.PX_PER_MM)), int(round(l_ * textures.PX_PER_MM)))
+    if kind in _PLAIN:
+        tex = textures.tint(textures.plain_surface(kind.print_seed, *size), kind.bgr)
+        tex.setflags(write=False)
+        return tex
+    grey = textures.print_pattern(kind.print_seed, *size)
     tex = textures.tint(grey, kind.bgr)
     tex.setflags(write=False)
     return tex
@@ -327,8 +343,9 @@ class World:
     # --- construction ------------------------------------------------------------------
 
     @classmethod
-    def random(cls, seed: int, *, n_distractors: int = 3) -> World:
-        """The paper's scene: a yellow and a white clip plus ``n_distractors`` others.
+    def random(cls, seed: int, *, n_distractors: int = 3, plain_blocks: bool = False) -> World:
+        """The paper's scene: a yellow and a white clip plus ``n_distractors`` others,
+        and with ``plain_blocks`` the texture-poor blocks (:data:`PLAIN_BLOCKS`) too.
 
         Positions and yaws (0-360 deg) are drawn from ``seed`` (deterministic); all
         objects lie fully inside the home view with a margin of
@@ -339,7 +356,8 @@ class World:
             raise WorldError(f"seed must be an integer, got {seed!r}")
         if not 0 <= n_distractors <= len(_DISTRACTORS):
             raise WorldError(f"n_distractors must be 0..{len(_DISTRACTORS)}, got {n_distractors!r}")
-        kinds = list(_CLIPS) + list(_DISTRACTORS[:n_distractors])
+        kinds = list(_CLIPS) + list(_DISTRACTORS[:n_distractors]) + (
+            list(_PLAIN) if plain_blocks else [])
         rng = np.random.default_rng(int(seed))
         intr = default_intrinsics()
         t_cam_base = invert(home_camera_pose())

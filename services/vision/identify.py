@@ -36,6 +36,7 @@ from types import MappingProxyType
 import cv2
 import numpy as np
 
+from services.vision.colour import balance_gains, illuminant, light_bins, light_lut, region_mean
 from services.vision.features import (
     DetectorSettings,
     Features,
@@ -49,6 +50,7 @@ from services.vision.histogram import (
     hs_bin_index,
 )
 from services.vision.models import CROP_PAD_PX, Model
+from services.vision.region import MIN_SHAPE_IOU, find_regions, template_from_outline
 from services.vision.results import Detection, Identification, Rejection, StageTimings
 
 __all__ = ["DEFAULT_DETECTOR", "OutlineLimits", "Identifier", "identify", "outline_problem", "in_plane_angle"]
@@ -179,6 +181,13 @@ class _ModelEntry:
         self.lut = back_projection_lut(model.histogram)
         # colour score = TAUGHT_SCORE x mean back projection / the model's own over its crop
         self.colour_scale = TAUGHT_SCORE / model.colour_self_score
+        # the light-stable check (services.vision.colour), for models that have one
+        self.light_lut = None if model.light_histogram is None \
+            else light_lut(model.light_histogram)
+        self.light_scale = None if model.light_self_score is None \
+            else TAUGHT_SCORE / model.light_self_score
+        self.template = template_from_outline(model.outline_px) \
+            if model.method == "shape" else None
         h, w = model.crop.shape[:2]
         self.size = (w, h)
         self.corners = _crop_corners(w, h)
@@ -313,7 +322,73 @@ class Identifier:
                               MappingProxyType(bps))
 
     # -- one model -----------------------------------------------------------------------
+    def _colour(self, e: _ModelEntry, fr: _Frame, corners: np.ndarray) -> float | None:
+        if not self.check_colour:
+            return None
+        if e.light_lut is not None:
+            return fr.light_score(e.light_lut, corners, e.model.reference_bgr) * e.light_scale
+        return fr.colour_score(e.lut, corners) * e.colour_scale
+
+    def _identify_shape(self, e: _ModelEntry, fr: _Frame, detect_ms: float):
+        """The texture-poor method (services.vision.region): colour regions fitted with
+        the model's silhouette, then the same colour gate."""
+        thr = e.model.thresholds
+        t0 = time.perf_counter()
+        out: list[Detection] = []
+        col_total = 0.0
+        cands = [] if e.template is None else find_regions(
+            fr.frame, e.light_lut, e.template, gains=fr.gains_for(e.model.reference_bgr),
+            max_candidates=2 * self.max_instances + 2)
+        shape_ms = (time.perf_counter() - t0) * 1e3
+
+        def make(instance, reason, detail, *, hom=None, corners=None, centre=None, angle=None,
+                 score=None, iou=None, col_ms=0.0):
+            for a in (hom, corners, centre):
+                if a is not None:
+                    a.setflags(write=False)
+            return Detection(e.model.name, reason, detail, instance, 0, 0, 0.0, score, corners,
+                             centre, angle, hom, _EMPTY2, _EMPTY2, _EMPTYB,
+                             StageTimings(detect_ms, 0.0, shape_ms if instance == 0 else 0.0,
+                                          col_ms), method="shape", shape_score=iou)
+
+        if not cands:
+            out.append(make(0, Rejection.NO_REGION,
+                            "no region of the model's colour and size in the frame"))
+        accepted = 0
+        for k, c in enumerate(cands):
+            if accepted >= self.max_instances:
+                break
+            hom = np.array(c.similarity, dtype=np.float64)
+            corners = cv2.perspectiveTransform(e.corners.reshape(1, 4, 2), hom).reshape(4, 2)
+            centre = cv2.perspectiveTransform(e.centre.reshape(1, 1, 2), hom).reshape(2)
+            angle = in_plane_angle(hom, e.centre)
+            geo = dict(hom=hom, corners=corners, centre=centre, angle=angle, iou=c.iou)
+            if c.iou < MIN_SHAPE_IOU:
+                out.append(make(k, Rejection.WRONG_SHAPE,
+                                f"outline overlap {c.iou:.2f} < {MIN_SHAPE_IOU} (scale "
+                                f"{c.scale:.2f})", **geo))
+                continue
+            t2 = time.perf_counter()
+            score = self._colour(e, fr, corners)
+            col_ms = (time.perf_counter() - t2) * 1e3
+            col_total += col_ms
+            shape = f"outline overlap {c.iou:.2f} >= {MIN_SHAPE_IOU}, scale {c.scale:.2f}"
+            if score is not None and score < thr.min_colour_score:
+                out.append(make(k, Rejection.WRONG_COLOUR,
+                                f"colour {score:.0f} < {thr.min_colour_score:.0f} ({shape})",
+                                score=score, col_ms=col_ms, **geo))
+                continue
+            accepted += 1
+            out.append(make(k, None, shape + ("" if score is None else
+                                              f", colour {score:.0f} >= "
+                                              f"{thr.min_colour_score:.0f}"),
+                            score=score, col_ms=col_ms, **geo))
+        out.sort(key=lambda d: (not d.accepted, -(d.shape_score or 0.0)))
+        return out, {"match": 0.0, "homography": shape_ms, "colour": col_total}
+
     def _identify_model(self, e: _ModelEntry, fr: _Frame, detect_ms: float):
+        if e.model.method == "shape":
+            return self._identify_shape(e, fr, detect_ms)
         thr = e.model.thresholds
         t0 = time.perf_counter()
         pairs = e.matcher.match(fr.features.descriptors, ratio=thr.ratio) \
@@ -380,8 +455,7 @@ class Identifier:
                 keep[idx[inl]] = False
                 continue
             t2 = time.perf_counter()
-            score = fr.colour_score(e.lut, corners) * e.colour_scale \
-                if self.check_colour else None
+            score = self._colour(e, fr, corners)
             col_ms = (time.perf_counter() - t2) * 1e3
             col_total += col_ms
             if score is not None and score < thr.min_colour_score:
@@ -422,6 +496,39 @@ class _Frame:
         self.features = features
         self._bins: np.ndarray | None = None
         self.bins_ms = 0.0
+        self._light: np.ndarray | None = None
+        self._light_done = False
+
+    def gains_for(self, reference) -> np.ndarray:
+        """Per-channel correction of this frame to a model's teaching light."""
+        if reference is None:
+            return np.ones(3)
+        if not self._light_done:
+            self._light, self._light_done = illuminant(self.frame), True
+        return balance_gains(reference, self._light)
+
+    def light_score(self, lut: np.ndarray, corners: np.ndarray, reference) -> float:
+        """Mean light-stable back projection (0-255) over the outline's counted pixels
+        (services.vision.colour); the caller divides it by the model's self-score."""
+        box = self._outline_box(corners)
+        if box is None:
+            return 0.0
+        (x0, y0, x1, y1), sel = box
+        bins = light_bins(self.frame[y0:y1, x0:x1], self.gains_for(reference))
+        return region_mean(bins, lut, sel)[0]
+
+    def _outline_box(self, corners: np.ndarray):
+        h, w = self.frame.shape[:2]
+        x0, y0 = np.floor(corners.min(0)).astype(int)
+        x1, y1 = np.ceil(corners.max(0)).astype(int) + 1
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+        if x1 <= x0 or y1 <= y0:
+            return None
+        mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        pts = np.round((corners - (x0, y0)) * 16).astype(np.int32)
+        cv2.fillConvexPoly(mask, pts, 1, cv2.LINE_8, shift=4)
+        sel = mask.astype(bool)
+        return ((x0, y0, x1, y1), sel) if sel.any() else None
 
     def bins(self) -> np.ndarray:
         if self._bins is None:
@@ -435,18 +542,10 @@ class _Frame:
 
         The caller divides it by the model's self-score (see
         :func:`services.vision.histogram.colour_model`)."""
-        h, w = self.frame.shape[:2]
-        x0, y0 = np.floor(corners.min(0)).astype(int)
-        x1, y1 = np.ceil(corners.max(0)).astype(int) + 1
-        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
-        if x1 <= x0 or y1 <= y0:
+        outline = self._outline_box(corners)
+        if outline is None:
             return 0.0
-        mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
-        pts = np.round((corners - (x0, y0)) * 16).astype(np.int32)
-        cv2.fillConvexPoly(mask, pts, 1, cv2.LINE_8, shift=4)
-        sel = mask.astype(bool)
-        if not sel.any():
-            return 0.0
+        (x0, y0, x1, y1), sel = outline
         box = self._bins[y0:y1, x0:x1] if self._bins is not None else \
             hs_bin_index(self.frame[y0:y1, x0:x1])
         values = back_project_bins(box, lut)

@@ -6,6 +6,13 @@ interest it was cut from, the name, the creation time, the detector settings, th
 taken out (paper, III-B; :func:`services.vision.histogram.colour_model`), its
 colour self-score, per-model thresholds and the grip force the pick sequence uses.
 
+Models of the third format (``"gripsight-model/3"``) add the light-stable colour
+(:mod:`services.vision.colour`: the 257-bin histogram with its achromatic bin and the
+teaching frame's light) and the identification method (``"features"``, or ``"shape"``
+for a texture-poor object: :mod:`services.vision.region`). A model of the second (or
+first) format has neither: it is identified by features and its colour is checked the
+paper's way, as before; re-teaching it gives it the light-stable check.
+
 Models written by the first version (``"format": "gripsight-model/1"``) have no
 colour section: their histogram is the whole box's (no background was taken out)
 and their self-score is derived from the stored crop when they are loaded;
@@ -40,6 +47,14 @@ from typing import Any
 import cv2
 import numpy as np
 
+from services.vision.colour import (
+    N_BINS,
+    LightColour,
+    light_bins,
+    light_colour_model,
+    light_lut,
+    region_mean,
+)
 from services.vision.features import (
     DetectorError,
     DetectorSettings,
@@ -58,6 +73,7 @@ from services.vision.histogram import (
     hs_bin_index,
     mean_back_projection,
 )
+from services.vision.region import ShapeTemplate, shape_template, template_from_outline
 from services.vision.shape import ObjectAxis, object_axis
 
 __all__ = [
@@ -77,12 +93,18 @@ __all__ = [
     "check_roi",
     "teach_preview",
     "teach",
+    "model_from_preview",
+    "METHODS",
     "KEYPOINTS_PER_INLIER",
     "CROP_PAD_PX",
     "MIN_OBJECT_SHARE_WARN",
 ]
 
-FORMAT = "gripsight-model/2"
+FORMAT = "gripsight-model/3"
+#: The second format: the paper's colour check only, always identified by features.
+FORMAT_V2 = "gripsight-model/2"
+#: Identification methods: keypoints + homography, or colour region + outline shape.
+METHODS = ("features", "shape")
 #: The first format: no colour section (histogram of the whole box, no self-score).
 FORMAT_V1 = "gripsight-model/1"
 META_FILE = "model.json"
@@ -267,10 +289,24 @@ class Model:
         (:attr:`services.vision.shape.ObjectAxis.centre_px`): the point identification
         reports as the object's centre, so a box drawn off-centre around the object does
         not move it. None (the crop's centre is used) when the silhouette gave no axis.
+    light_histogram : (257,) float64 or None
+        The light-stable colour (:mod:`services.vision.colour`), read-only; None for a
+        model of the second format (its colour is checked the paper's way).
+    reference_bgr : (float, float, float) or None
+        The teaching frame's light (B, G, R), frames are corrected to; None when it
+        could not be estimated (or a second-format model).
+    method : {"features", "shape"}
+        How the model is identified: keypoints + homography, or (a texture-poor object)
+        its colour region and outline shape.
+    outline_px : (N, 2) float64 or None
+        The object's outline in crop pixels (it may reach past the crop), found by its
+        light-stable colour at teaching; required by the shape method.
     colour_self_score : float
         Derived, not passed: the mean back projection of ``histogram`` over the crop,
         0–255; a region's colour score is ``TAUGHT_SCORE`` (200) x its mean back
         projection / this.
+    light_self_score : float or None
+        Derived: the same for ``light_histogram`` (None without one).
     """
 
     name: str
@@ -285,7 +321,12 @@ class Model:
     background_share: float | None = None
     short_axis_deg: float | None = None
     centre_px: tuple[float, float] | None = None
+    light_histogram: np.ndarray | None = field(default=None, repr=False)
+    reference_bgr: tuple[float, float, float] | None = None
+    method: str = "features"
+    outline_px: np.ndarray | None = field(default=None, repr=False)
     colour_self_score: float = field(init=False, repr=False)
+    light_self_score: float | None = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "name", check_name(self.name))
@@ -336,6 +377,43 @@ class Model:
                 "projection of 0 (none of the crop's colours is in it), so no colour "
                 "score can be normalised by it; re-teach the model")
         object.__setattr__(self, "colour_self_score", self_score)
+        if self.method not in METHODS:
+            raise VisionInputError(f"method must be one of {METHODS}, got {self.method!r}")
+        light_self = None
+        if self.light_histogram is not None:
+            lh = np.asarray(self.light_histogram, dtype=np.float64).reshape(-1)
+            if lh.shape != (N_BINS,) or not np.all(np.isfinite(lh)) or np.any(lh < 0) \
+                    or lh.sum() <= 0:
+                raise VisionInputError(f"light_histogram must be {N_BINS} non-negative "
+                                       f"numbers, not all zero; got shape {lh.shape}")
+            object.__setattr__(self, "light_histogram", _readonly(lh / lh.sum()))
+            light_self = region_mean(light_bins(self.crop), light_lut(lh))[0]
+            if light_self <= 0:
+                raise VisionInputError(f"the light-stable colour of model {self.name!r} "
+                                       "scores 0 on its own crop; re-teach the model")
+        elif self.method != "features":
+            raise VisionInputError(f"model {self.name!r}: method {self.method!r} needs a "
+                                   "light-stable colour (light_histogram)")
+        if self.outline_px is not None:
+            if template_from_outline(self.outline_px) is None:
+                raise VisionInputError(f"outline_px of model {self.name!r} is not a polygon "
+                                       "of at least 3 finite points")
+            object.__setattr__(self, "outline_px",
+                               _readonly(np.asarray(self.outline_px, np.float64).reshape(-1, 2)))
+        elif self.method == "shape":
+            raise VisionInputError(f"model {self.name!r}: the shape method needs outline_px")
+        ref = self.reference_bgr
+        if ref is not None:
+            try:
+                ref = tuple(float(v) for v in ref)
+            except (TypeError, ValueError):
+                raise VisionInputError(f"reference_bgr must be three numbers or None, got "
+                                       f"{ref!r}") from None
+            if len(ref) != 3 or not all(math.isfinite(v) and 0 < v <= 255 for v in ref):
+                raise VisionInputError(f"reference_bgr must be three levels in (0, 255], "
+                                       f"got {self.reference_bgr!r}")
+            object.__setattr__(self, "reference_bgr", ref)
+        object.__setattr__(self, "light_self_score", light_self)
 
     def metadata(self) -> dict[str, Any]:
         """The JSON metadata written to ``model.json``."""
@@ -363,6 +441,16 @@ class Model:
                 "score": f"{TAUGHT_SCORE:.0f} x mean back projection in the outline / "
                          "self_score",
             },
+            "method": self.method,
+            "light_colour": None if self.light_histogram is None else {
+                "bins": "256 hue-saturation bins (hue_bin * 16 + saturation_bin), then "
+                        "the achromatic bin",
+                "values": [round(float(v), 6) for v in self.light_histogram],
+                "reference_bgr": None if self.reference_bgr is None
+                else [round(v, 3) for v in self.reference_bgr],
+                # derived again from the crop when read; written for the reader's sake
+                "self_score": round(float(self.light_self_score), 3),
+            },
             "shape": {
                 "short_axis_deg": None if self.short_axis_deg is None
                 else round(self.short_axis_deg, 3),
@@ -370,6 +458,8 @@ class Model:
                 else [round(v, 3) for v in self.centre_px],
                 "source": "silhouette" if self.short_axis_deg is not None
                 else "teaching box",
+                "outline_px": None if self.outline_px is None
+                else [[round(float(a), 2), round(float(b), 2)] for a, b in self.outline_px],
                 "frame": "crop pixels, x right, y down, degrees in [0, 180)",
             },
         }
@@ -405,8 +495,16 @@ class TeachPreview:
         The object's silhouette rectangle in the crop (its short side is where the
         fingers will close across); None when the box gave none (the box's shorter
         side is used then).
+    light : LightColour or None
+        The light-stable colour (:mod:`services.vision.colour`) the decision uses.
+    template : ShapeTemplate or None
+        The object's silhouette by that colour (for the texture-poor method).
     enough_keypoints : bool
-        Whether the crop has the keypoints needed to identify it later.
+        Whether the crop has the keypoints needed to identify it by features.
+    method : "features", "shape" or None
+        How the model will be identified: by features when it has enough keypoints,
+        else by its colour region and shape when its silhouette is clear, else None
+        (it cannot be taught).
     """
 
     crop: np.ndarray = field(repr=False)
@@ -418,10 +516,18 @@ class TeachPreview:
     min_keypoints: int
     min_colour_score: float = Thresholds().min_colour_score
     axis: ObjectAxis | None = None
+    light: LightColour | None = field(default=None, repr=False)
+    template: ShapeTemplate | None = field(default=None, repr=False)
 
     @property
     def histogram(self) -> np.ndarray:
         return self.colour.histogram
+
+    @property
+    def method(self) -> str | None:
+        if self.enough_keypoints:
+            return "features"
+        return "shape" if self.template is not None else None
 
     @property
     def enough_keypoints(self) -> bool:
@@ -493,10 +599,16 @@ def teach_preview(image: np.ndarray, roi, *, detector: DetectorSettings,
         colour = colour_model(image, (x, y, w, h))
     except HistogramError as exc:  # check_roi passed, so only an unforeseen case
         raise VisionInputError(f"colour model of the box {x},{y},{w},{h}: {exc}") from None
+    try:
+        light = light_colour_model(image, (x, y, w, h))
+    except HistogramError:  # every pixel of the box clipped: no light-stable colour
+        light = None
+    template = None if light is None else shape_template(image, (x, y, w, h), light.lut)
     thr = thresholds or Thresholds()
     return TeachPreview(crop, (x, y, w, h), kps, colour, histogram_image(colour.histogram),
                         detector, KEYPOINTS_PER_INLIER * thr.min_inliers,
-                        thr.min_colour_score, object_axis(crop, colour.ring_histogram))
+                        thr.min_colour_score, object_axis(crop, colour.ring_histogram),
+                        light, template)
 
 
 def _now() -> str:
@@ -529,19 +641,43 @@ def teach(image: np.ndarray, roi, *, name: str, detector: DetectorSettings,
     name = check_name(name)
     thr = thresholds or Thresholds()
     p = teach_preview(image, roi, detector=detector, thresholds=thr)
-    if not p.enough_keypoints:
+    return model_from_preview(p, name=name, thresholds=thr, grip_force_n=grip_force_n,
+                              created=created)
+
+
+def model_from_preview(p: TeachPreview, *, name: str, thresholds: Thresholds | None = None,
+                       grip_force_n: float = 8.0, created: str | None = None) -> Model:
+    """The model a teach preview describes (see :func:`teach`).
+
+    Raises
+    ------
+    TooFewKeypointsError
+        Too few keypoints for features and no clear silhouette for the shape method.
+    """
+    name = check_name(name)
+    thr = thresholds or Thresholds()
+    if p.method is None:
         raise TooFewKeypointsError(
             f"the crop {p.roi[2]}x{p.roi[3]} at {p.roi[0]},{p.roi[1]} has {len(p.keypoints)} "
-            f"{detector.name} keypoints; at least {p.min_keypoints} are needed "
-            f"({KEYPOINTS_PER_INLIER} x min_inliers {thr.min_inliers}): choose a larger or "
-            "more textured region")
-    axis = p.axis
-    return Model(name, p.crop, p.roi, created or _now(), detector, p.histogram,
+            f"{p.detector.name} keypoints; at least {p.min_keypoints} are needed "
+            f"({KEYPOINTS_PER_INLIER} x min_inliers {thr.min_inliers}) to find it by "
+            "features, and its colour gives no clear outline to find it by shape: choose "
+            "a box around the whole object, or a more textured region")
+    axis, light = p.axis, p.light
+    centre = None if axis is None else axis.centre_px
+    if p.method == "shape" and centre is None:
+        centre = tuple(float(v) for v in p.template.centroid)
+    return Model(name, p.crop, p.roi, created or _now(), p.detector, p.histogram,
                  len(p.keypoints), thr, grip_force_n,
                  background_share=None if p.colour.background_like
                  else p.colour.background_share,
                  short_axis_deg=None if axis is None else axis.short_axis_deg,
-                 centre_px=None if axis is None else axis.centre_px)
+                 centre_px=centre,
+                 light_histogram=None if light is None else light.histogram,
+                 reference_bgr=None if light is None or light.reference_bgr is None
+                 else tuple(light.reference_bgr),
+                 method=p.method,
+                 outline_px=None if p.template is None else p.template.outline)
 
 
 def _folder_slug(name: str) -> str:
@@ -559,8 +695,10 @@ def _model_from_folder(folder: Path) -> Model:
         raise ModelFileError(f"{meta_path}: not readable JSON ({exc})") from None
     try:
         fmt = meta.get("format")
-        if fmt not in (FORMAT, FORMAT_V1):
-            raise ValueError(f"format {fmt!r}, expected {FORMAT!r} or {FORMAT_V1!r}")
+        if fmt not in (FORMAT, FORMAT_V2, FORMAT_V1):
+            raise ValueError(f"format {fmt!r}, expected {FORMAT!r}, {FORMAT_V2!r} or "
+                             f"{FORMAT_V1!r}")
+        light = meta.get("light_colour") if fmt == FORMAT else None
         # A first-version model has no colour section: its histogram is the whole
         # box's and its self-score is derived from the crop (Model.__post_init__).
         share = None if fmt == FORMAT_V1 else meta["colour"]["background_share"]
@@ -584,7 +722,12 @@ def _model_from_folder(folder: Path) -> Model:
             background_share=None if share is None else float(share),
             # absent from models saved before the silhouette was measured
             short_axis_deg=(meta.get("shape") or {}).get("short_axis_deg"),
-            centre_px=(meta.get("shape") or {}).get("centre_px"))
+            centre_px=(meta.get("shape") or {}).get("centre_px"),
+            light_histogram=None if light is None
+            else np.asarray(light["values"], dtype=np.float64),
+            reference_bgr=None if light is None else light["reference_bgr"],
+            method=str(meta.get("method", "features")) if fmt == FORMAT else "features",
+            outline_px=(meta.get("shape") or {}).get("outline_px") if fmt == FORMAT else None)
     except ModelFileError:
         raise
     except (KeyError, TypeError, ValueError, AttributeError) as exc:

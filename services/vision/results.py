@@ -26,6 +26,10 @@ class Rejection(enum.Enum):
     TOO_FEW_MATCHES = "too few matches"
     BAD_HOMOGRAPHY = "bad homography"
     WRONG_COLOUR = "wrong colour"
+    #: the texture-poor method (services.vision.region): the region's outline is not
+    #: the model's, or no region of the model's colour and size is in view
+    WRONG_SHAPE = "wrong shape"
+    NO_REGION = "no colour region"
 
 
 @dataclass(frozen=True)
@@ -87,6 +91,12 @@ class Detection:
     inlier_mask : (K,) bool
         Which of those matches are RANSAC inliers.
     timings : StageTimings
+    method : {"features", "shape"}
+        The identification method that produced it: keypoints + homography, or
+        (texture-poor model) colour region + outline shape, whose ``homography`` is the
+        similarity transform fitted to the region and which has no matches.
+    shape_score : float or None
+        The shape method's outline overlap (intersection over union), 0-1.
     """
 
     model_name: str
@@ -105,6 +115,8 @@ class Detection:
     frame_points: np.ndarray = field(repr=False)
     inlier_mask: np.ndarray = field(repr=False)
     timings: StageTimings = field(default_factory=StageTimings)
+    method: str = "features"
+    shape_score: float | None = None
 
     @property
     def accepted(self) -> bool:
@@ -126,6 +138,8 @@ class Detection:
             "inliers": self.inliers,
             "inlier_ratio": round(self.inlier_ratio, 3),
             "colour_score": None if self.colour_score is None else round(self.colour_score, 1),
+            "method": self.method,
+            "shape_score": None if self.shape_score is None else round(self.shape_score, 3),
             "centre": lst(self.centre),
             "angle_deg": None if self.angle_deg is None else round(self.angle_deg, 2),
             "corners": lst(self.corners),

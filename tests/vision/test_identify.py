@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from services.vision import identify as identify_mod
+from services.vision.colour import IGNORED, balance_gains, illuminant, light_bins, light_lut
 from services.vision.features import DetectorSettings, RatioMatcher
 from services.vision.histogram import back_project
 from services.vision.identify import Identifier, OutlineLimits, outline_problem
@@ -169,9 +170,19 @@ def test_results_carry_overlay_data_and_are_read_only(identifier, yellow):
     # to the model's own over its crop (200 = as the taught box).
     mask = np.zeros(frame.shape[:2], np.uint8)
     cv2.fillConvexPoly(mask, np.round(det.corners * 16).astype(np.int32), 1, cv2.LINE_8, shift=4)
+    # A model taught now decides on its light-stable colour (services.vision.colour):
+    # the frame corrected to the teaching light, the achromatic bin, clipped pixels out.
+    gains = balance_gains(yellow.reference_bgr, illuminant(frame))
+    light = light_lut(yellow.light_histogram)[light_bins(frame, gains)]
+    counted = (mask > 0) & (light_bins(frame) != IGNORED)
+    assert det.colour_score == pytest.approx(
+        200 * light[counted].mean() / yellow.light_self_score, abs=1e-6)
+    # A model of the second format (no light-stable colour) is scored the paper's way.
+    old = dataclasses.replace(yellow, light_histogram=None, reference_bgr=None)
+    (det_old,) = Identifier([old], detector=DetectorSettings.of("SIFT")).identify(frame).accepted
     bp = back_project(frame, yellow.histogram)
-    assert det.colour_score == pytest.approx(200 * bp[mask > 0].mean() / yellow.colour_self_score,
-                                             abs=1e-6)
+    assert det_old.colour_score == pytest.approx(
+        200 * bp[mask > 0].mean() / yellow.colour_self_score, abs=1e-6)
     t = det.timings
     assert min(t.detect_ms, t.match_ms, t.homography_ms, t.colour_ms) > 0
     assert res.timings.total_ms >= t.total_ms

@@ -256,13 +256,14 @@ def test_a_loose_box_takes_the_table_out_and_scores_the_clip_as_a_tight_one(tmp_
         assert max(v for _, v in s["white"]) < 20, (m.name, s)
     # for contrast, the whole loose box's histogram lets the white clip in (the table
     # in its corners is in the white clip's outline too)
-    plain = dataclasses.replace(loose, histogram=hs_histogram(loose.crop), background_share=None)
+    plain = dataclasses.replace(loose, histogram=hs_histogram(loose.crop), background_share=None,
+                                light_histogram=None, reference_bgr=None)
     assert any(a for a, _ in _scores(plain, frame)["white"])
     # stored and read back: the share and the self-score survive
     lib = ModelLibrary(tmp_path)
     folder = lib.add(loose)
     meta = json.loads((folder / "model.json").read_text())
-    assert meta["format"] == "gripsight-model/2"
+    assert meta["format"] == "gripsight-model/3"
     assert meta["colour"]["background_share"] == pytest.approx(loose.background_share, abs=1e-4)
     back = lib.get("loose")
     assert back.background_share == pytest.approx(loose.background_share, abs=1e-4)
@@ -309,7 +310,7 @@ def test_a_first_version_model_loads_and_identifies(teach_image, tmp_path):
     lib = ModelLibrary(tmp_path)
     lib.save(dataclasses.replace(old, thresholds=Thresholds(12, 130.0, 0.75)))
     meta = json.loads((tmp_path / "yellow" / "model.json").read_text())
-    assert meta["format"] == "gripsight-model/2"
+    assert meta["format"] == "gripsight-model/3"
     assert meta["colour"]["background_share"] is None
     assert meta["colour"]["background_removed"] is False
     again = lib.get("yellow")
