@@ -472,7 +472,11 @@ def pick_on_sim(settings, model_name: str, *, place=None, seed=None, cycles: int
     except VisionInputError as exc:
         print(f"gripsight pick: model {model_name!r}: {exc}", file=sys.stderr)
         return 1
-    sim = start_sim(settings, seed=seed)
+    from services.sim.world import PLAIN_BLOCKS
+
+    # the texture-poor blocks are in the simulated scenes only when asked for
+    sim = start_sim(settings, seed=seed,
+                    extra_args=("--plain-blocks",) if model_name in PLAIN_BLOCKS else ())
     cell = None
     try:
         cell = HeadlessCell(settings, sim, calibration, [model] if model else [],

@@ -58,6 +58,9 @@ def add_teach_arguments(parser: argparse.ArgumentParser) -> None:
                         help="re-teach: replace a model of the same name")
     parser.add_argument("--force-n", type=float, default=None, metavar="N",
                         help="grip force for this object (default: settings gripper.default_force_n)")
+    parser.add_argument("--no-self-test", action="store_true",
+                        help="skip the findability self-test (test views of the new model)")
+    parser.add_argument("--json", action="store_true", help="print JSON instead of text")
 
 
 def add_identify_arguments(parser: argparse.ArgumentParser) -> None:
@@ -90,12 +93,28 @@ def run_teach(args) -> int:
         force = settings.gripper.default_force_n if args.force_n is None else args.force_n
         model = teach(image, args.roi, name=args.name, detector=detector,
                       thresholds=Thresholds.from_settings(settings.vision), grip_force_n=force)
+        report = None
+        if not args.no_self_test:
+            from services.vision.findability import self_test
+
+            report = self_test(model, image, args.roi, detector=detector)
         folder = library.add(model, replace=args.replace)
     except (VisionInputError, DetectorError, OSError) as exc:
         return _fail("teach", exc)
     x, y, w, h = model.roi
+    if args.json:
+        print(json.dumps({"model": model.name, "folder": str(folder), "roi": [x, y, w, h],
+                          "detector": detector.name, "keypoints": model.n_keypoints,
+                          "method": model.method,
+                          "self_test": None if report is None else report.to_dict()},
+                         indent=2))
+        return 0
+    how = "by features" if model.method == "features" else \
+        "by its colour region and outline (too few keypoints for features)"
     print(f"taught {model.name!r}: {w}x{h} at {x},{y}, {model.n_keypoints} {detector.name} "
-          f"keypoints -> {folder}")
+          f"keypoints, identified {how} -> {folder}")
+    if report is not None:
+        print(f"self-test: {report.summary()} ({report.elapsed_s:.1f} s)")
     return 0
 
 

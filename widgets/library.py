@@ -19,6 +19,13 @@ __all__ = ["LibraryWidget"]
 _THUMB_PX = 56
 
 
+_METHOD_TIPS = {
+    "features": "identified by features (keypoints and a homography)",
+    "shape": "texture-poor: too few keypoints for features, identified by its colour "
+             "region and outline shape",
+}
+
+
 class LibraryWidget(QtWidgets.QGroupBox):
     """Lists the models of a :class:`ModelLibrary` and edits them.
 
@@ -121,7 +128,11 @@ class LibraryWidget(QtWidgets.QGroupBox):
                                              self._item_text(m))
             item.setData(QtCore.Qt.ItemDataRole.UserRole, m.name)
             item.setToolTip(f"{m.name}: taught {m.created}, {m.n_keypoints} keypoints "
-                            f"({m.detector.name}), box {m.roi[2]}×{m.roi[3]} px")
+                            f"({m.detector.name}), box {m.roi[2]}×{m.roi[3]} px; "
+                            + _METHOD_TIPS[m.method]
+                            + ("" if m.light_histogram is not None else
+                               "; colour checked the paper's way (taught before the "
+                               "light-stable check: re-teach it to have that)"))
             self.list.addItem(item)
         self.list.blockSignals(False)
         row = next((i for i, m in enumerate(self.models) if m.name == keep), 0 if models else -1)
@@ -134,7 +145,9 @@ class LibraryWidget(QtWidgets.QGroupBox):
     def _item_text(self, m: Model) -> str:
         t = m.thresholds
         status = self._status.get(m.name, "")
-        return (f"{m.name}\n{m.n_keypoints} kp · ≥{t.min_inliers} inliers · colour "
+        how = f"{m.n_keypoints} kp · ≥{t.min_inliers} inliers" if m.method == "features" \
+            else f"shape ({m.n_keypoints} kp)"
+        return (f"{m.name}\n{how} · colour "
                 f"≥{t.min_colour_score:.0f} · {m.grip_force_n:.1f} N"
                 + (f"\n{status}" if status else ""))
 

@@ -16,7 +16,9 @@ from __future__ import annotations
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from services.vision.colour import DECISION_TEXT
 from services.vision.features import DetectorError, DetectorSettings
+from services.vision.findability import FindabilityReport, self_test
 from services.vision.histogram import TAUGHT_SCORE
 from services.vision.models import (
     Model,
@@ -25,12 +27,41 @@ from services.vision.models import (
     Thresholds,
     VisionInputError,
     check_name,
+    model_from_preview,
     teach,
     teach_preview,
 )
 from widgets.histogram_image import HistogramView, bgr_to_pixmap
 
-__all__ = ["TeachDialog"]
+__all__ = ["TeachDialog", "SelfTestThread"]
+
+
+_RUNNING: set = set()  # self-test threads alive (kept referenced until they end)
+
+
+class SelfTestThread(QtCore.QThread):
+    """Runs the findability self-test (services.vision.findability) off the GUI thread."""
+
+    progressed = QtCore.Signal(int, int)
+    reported = QtCore.Signal(object)  # FindabilityReport
+    failed = QtCore.Signal(str)
+
+    def __init__(self, model: Model, image: np.ndarray, roi, detector: DetectorSettings,
+                 parent: QtCore.QObject | None = None) -> None:
+        super().__init__(parent)
+        self._args = (model, image, roi, detector)
+
+    def run(self) -> None:
+        model, image, roi, detector = self._args
+        try:
+            report = self_test(model, image, roi, detector=detector,
+                               progress=lambda i, n: self.progressed.emit(i, n),
+                               cancelled=self.isInterruptionRequested)
+        except Exception as exc:  # shown in the dialog, never kills the console
+            self.failed.emit(f"{type(exc).__name__}: {exc}")
+            return
+        if not self.isInterruptionRequested():
+            self.reported.emit(report)
 
 _CROP_VIEW_PX = 300
 
@@ -102,6 +133,21 @@ class TeachDialog(QtWidgets.QDialog):
         self.colour_warning.setWordWrap(True)
         self.colour_warning.setStyleSheet("color:#e0a030;")
         self.colour_warning.hide()
+        self.method_label = QtWidgets.QLabel()
+        self.method_label.setObjectName("teach_method")
+        self.method_label.setWordWrap(True)
+        self.findability_label = QtWidgets.QLabel()
+        self.findability_label.setObjectName("teach_findability")
+        self.findability_label.setWordWrap(True)
+        self.findability_label.setToolTip(
+            "The new model is identified in test views made from this frame: the object "
+            "turned, at 0.6-1.5x its size, under exposure 0.7 and 1.3, an 8 % white-balance "
+            "shift and a 1.5 px blur.")
+        self.findability_progress = QtWidgets.QProgressBar()
+        self.findability_progress.setObjectName("teach_findability_progress")
+        self.findability_progress.hide()
+        self.report: FindabilityReport | None = None
+        self._self_test: SelfTestThread | None = None
         self.name_edit = QtWidgets.QLineEdit()
         self.name_edit.setObjectName("teach_name")
         self.name_edit.setPlaceholderText("object name, e.g. yellow clip")
@@ -138,6 +184,9 @@ class TeachDialog(QtWidgets.QDialog):
         lay.addWidget(self.colour_label)
         lay.addWidget(self.grasp_label)
         lay.addWidget(self.colour_warning)
+        lay.addWidget(self.method_label)
+        lay.addWidget(self.findability_label)
+        lay.addWidget(self.findability_progress)
         lay.addLayout(form)
         lay.addWidget(self.message)
         lay.addWidget(self.buttons)
@@ -172,10 +221,84 @@ class TeachDialog(QtWidgets.QDialog):
         warnings = p.colour_problems()
         self.colour_warning.setText("\n".join(warnings))
         self.colour_warning.setVisible(bool(warnings))
-        self._problem = "" if p.enough_keypoints else (
+        self._problem = "" if p.method is not None else (
             f"Too few keypoints: {n} found, at least {p.min_keypoints} are needed "
-            f"(2 × min inliers {self.thresholds.min_inliers}). Drag a larger or more "
-            "textured box.")
+            f"(2 × min inliers {self.thresholds.min_inliers}), and the box's colour gives "
+            "no clear outline of one object. Drag a larger or more textured box, or a box "
+            "around the whole object.")
+        self.method_label.setText(self._method_text(p))
+        if p.method is not None:
+            self._start_self_test(p)
+
+    @staticmethod
+    def _method_text(p: TeachPreview) -> str:
+        if p.method == "features":
+            how = f"Identified by features ({len(p.keypoints)} keypoints ≥ {p.min_keypoints})."
+        elif p.method == "shape":
+            how = (f"Texture-poor: {len(p.keypoints)} keypoints < {p.min_keypoints}, so it is "
+                   "identified by its colour region and outline shape (turned and scaled "
+                   "to fit).")
+        else:
+            how = "Neither enough keypoints nor a clear outline: it cannot be identified."
+        return f"{how} The {DECISION_TEXT}; the heat map shows the paper's 16 × 16 " \
+               "back projection."
+
+    # --- findability self-test -----------------------------------------------------------
+    def _start_self_test(self, p: TeachPreview) -> None:
+        try:
+            model = model_from_preview(p, name="self-test", thresholds=self.thresholds,
+                                       grip_force_n=self.grip_force_n)
+        except VisionInputError as exc:
+            self.findability_label.setText(f"Findability self-test not run: {exc}")
+            return
+        self.findability_label.setText("Findability self-test: running…")
+        self.findability_progress.setValue(0)
+        self.findability_progress.show()
+        # not the dialog's child: a dialog dropped without closing must not take a running
+        # thread with it (Qt aborts); the thread lets itself go when it ends
+        t = SelfTestThread(model, self.image, self.roi, self.detector)
+        _RUNNING.add(t)
+        t.finished.connect(lambda: _RUNNING.discard(t))
+        t.progressed.connect(self._on_self_test_progress)
+        t.reported.connect(self._on_self_test_report)
+        t.failed.connect(self._on_self_test_failed)
+        self._self_test = t
+        t.start()
+
+    @QtCore.Slot(int, int)
+    def _on_self_test_progress(self, done: int, total: int) -> None:
+        self.findability_progress.setMaximum(total)
+        self.findability_progress.setValue(done)
+        self.findability_label.setText(f"Findability self-test: {done} of {total} test views…")
+
+    @QtCore.Slot(object)
+    def _on_self_test_report(self, report: FindabilityReport) -> None:
+        self.report = report
+        self.findability_progress.hide()
+        text = report.summary()
+        self.findability_label.setText(f"Findability: {text[0].upper()}{text[1:]}.")
+        ok = report.found == report.total
+        self.findability_label.setStyleSheet("" if ok else "color:#e0a030;")
+
+    @QtCore.Slot(str)
+    def _on_self_test_failed(self, message: str) -> None:
+        self.findability_progress.hide()
+        self.findability_label.setText(f"Findability self-test failed: {message}")
+
+    def _stop_self_test(self) -> None:
+        t = self._self_test
+        if t is not None:
+            t.requestInterruption()
+            t.wait()
+            self._self_test = None
+
+    def done(self, result: int) -> None:  # accept and reject end here
+        self._stop_self_test()
+        super().done(result)
+
+    def closeEvent(self, event: QtGui.QCloseEvent) -> None:  # noqa: N802 (Qt's name)
+        self._stop_self_test()
+        super().closeEvent(event)
 
     @staticmethod
     def _colour_text(p: TeachPreview) -> str:

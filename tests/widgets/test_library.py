@@ -132,3 +132,20 @@ def test_empty_library_disables_the_editor(qtbot, tmp_path):
     assert w.list.count() == 0 and changed[-1] == ()
     assert not w.editor.isEnabled() and not w.delete_button.isEnabled()
     assert w.teach_button.isEnabled()
+
+
+def test_a_texture_poor_model_is_shown_with_its_method(qtbot, tmp_path):
+    """A plain block (one flat colour, no keypoints) is taught for the shape method, and
+    the library says so; the textured patch says it is found by features."""
+    img = scene(0)
+    img[300:360, 420:520] = (150, 40, 200)          # a plain magenta block on the table
+    lib = ModelLibrary(tmp_path / "models")
+    lib.add(teach(img, (430, 305, 80, 50), name="plain", detector=SURF))  # box inside it
+    lib.add(teach(img, PATCH, name="patch", detector=SURF))
+    w, problems, _ = _widget(qtbot, lib)
+    assert problems == []
+    texts = {w.list.item(i).data(QtCore.Qt.ItemDataRole.UserRole): w.list.item(i)
+             for i in range(2)}
+    assert "shape (0 kp)" in texts["plain"].text()
+    assert "colour region and outline" in texts["plain"].toolTip()
+    assert "inliers" in texts["patch"].text() and "by features" in texts["patch"].toolTip()

@@ -99,6 +99,7 @@ def test_existing_name_is_refused_and_reteach_replaces_the_crop(qtbot, tmp_path)
 
     re = TeachDialog(scene(), (210, 110, 140, 100), lib, detector=SURF, reteach=old)
     qtbot.addWidget(re)
+    qtbot.addWidget(re)
     assert re.name_edit.isReadOnly() and re.name_edit.text() == "clip"
     assert re.save_button.isEnabled()
     qtbot.mouseClick(re.save_button, QtCore.Qt.MouseButton.LeftButton)
@@ -169,3 +170,22 @@ def test_the_dialog_says_where_the_fingers_will_close(qtbot, tmp_path):
     dlg2, _ = _dialog(qtbot, tmp_path, PATCH)
     assert dlg2.preview.axis is None
     assert "box's shorter side (its height" in dlg2.grasp_label.text()
+
+
+def test_findability_self_test_is_shown_before_save(qtbot, tmp_path):
+    """The dialog runs the self-test off the GUI thread, with progress, and shows its
+    report ("found in k of n test views ...") while Save is still to be clicked."""
+    dlg, lib = _dialog(qtbot, tmp_path, PATCH)
+    assert "by features" in dlg.method_label.text()
+    assert "achromatic" in dlg.method_label.text()   # what the colour decision uses
+    assert dlg.findability_label.text().startswith("Findability self-test")
+    qtbot.waitUntil(lambda: dlg.report is not None, timeout=180000)  # a loaded machine
+    text = dlg.findability_label.text()
+    r = dlg.report
+    assert text.startswith(f"Findability: Found in {r.found} of {r.total} test views"), text
+    assert r.total == 17 and r.found >= 9, r.summary()
+    assert lib.load() == ([], []), "nothing is saved before Save"
+    qtbot.keyClicks(dlg.name_edit, "patch")
+    with qtbot.waitSignal(dlg.saved, timeout=3000):
+        qtbot.mouseClick(dlg.save_button, QtCore.Qt.MouseButton.LeftButton)
+    assert [m.name for m in lib.load()[0]] == ["patch"]
