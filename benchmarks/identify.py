@@ -3,6 +3,7 @@
 Usage::
 
     python benchmarks/identify.py [--detector SURF] [--frames 30] [--models 1,5,20] [--json]
+                                  [--texture-poor]
 
 Frames are rendered by the simulated cell (services.sim) at the home pose: both clips
 and three distractors at random positions and yaws (seeds 2000...). Models are taught
@@ -20,6 +21,12 @@ and rounds; colour = H-S bin image + back projection over the outlines), and the
 time of the identifying thread (``time.thread_time``: on a machine shared with other
 jobs the wall times include waiting for a core, the CPU time does not). Prints median
 and p95 in ms. A script: it prints figures, asserts nothing.
+
+``--texture-poor`` renders the frames with the sim's plain blocks in them too
+(``World.random(..., plain_blocks=True)``: the other objects keep their places) and adds
+the row ``<detector>/4+shape``: the first 4 feature models and the plain block's model
+(the texture-poor method, services.vision.region), beside ``<detector>/5`` on the same
+frames.
 """
 
 from __future__ import annotations
@@ -86,10 +93,21 @@ def teach_models(detector: DetectorSettings, count: int):
     return models
 
 
-def frames(n: int):
+def frames(n: int, *, plain_blocks: bool = False):
     renderer = Renderer(default_intrinsics(), noise_sigma=2.0, rng=1)
     t_cam = home_camera_pose()
-    return [renderer.render(World.random(2000 + k), t_cam) for k in range(n)]
+    return [renderer.render(World.random(2000 + k, plain_blocks=plain_blocks), t_cam)
+            for k in range(n)]
+
+
+def plain_block_model(detector: DetectorSettings):
+    """The plain block taught as benchmarks/light.py teaches it (the shape method)."""
+    from benchmarks.light import teaching_scene
+
+    intr, t_cam = default_intrinsics(), home_camera_pose()
+    frame, roi = teaching_scene("plain_block", Renderer(intr, noise_sigma=2.0, rng=0), intr,
+                                t_cam)
+    return teach(frame, roi, name="plain_block", detector=detector)
 
 
 def measure(models, detector: DetectorSettings, images) -> dict:
@@ -121,11 +139,14 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--models", default="1,5,20", help="model counts, comma-separated")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--texture-poor", action="store_true",
+                    help="frames with the plain blocks, and the row 4 feature models + 1 "
+                         "texture-poor")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     counts = [int(c) for c in args.models.split(",")]
     dets = DETECTORS if args.detector == "ALL" else (args.detector,)
-    images = frames(args.frames)
+    images = frames(args.frames, plain_blocks=args.texture_poor)
     results = {}
     load = os.getloadavg()
     for name in dets:
@@ -136,6 +157,9 @@ def main(argv=None) -> int:
                 print(f"{name}: only {len(pool)} models could be taught; skipping {c}")
                 continue
             results[f"{name}/{c}"] = measure(pool[:c], det, images)
+        if args.texture_poor and len(pool) >= 4:
+            results[f"{name}/4+shape"] = measure(pool[:4] + [plain_block_model(det)], det,
+                                                 images)
     if args.json:
         print(json.dumps({"frames": args.frames, "loadavg": load, "results": results}, indent=2))
         return 0

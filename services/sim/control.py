@@ -78,6 +78,10 @@ _LIGHT_NUMBERS = ("exposure", "light_k", "white_balance_k", "awb_drift", "awb_pe
 def _light(cell, req):
     """Change the light: any of exposure, light_k, white_balance_k (null = balanced for
     the light), gains ([B, G, R] or null), awb_drift, awb_period_s; none = just report."""
+    unknown = sorted(set(req) - set(_LIGHT_NUMBERS) - {"cmd", "gains"})
+    if unknown:
+        raise _Refused(f"unknown light settings {unknown}; known: "
+                       f"{sorted(_LIGHT_NUMBERS + ('gains',))}")
     changes = {}
     for key in _LIGHT_NUMBERS:
         if key in req:

@@ -91,7 +91,7 @@ class Light:
     white_balance_k: float | None = None
     gains: tuple[float, float, float] | None = None
     awb_drift: float = 0.0
-    awb_period_s: float = 40.0
+    awb_period_s: float = 120.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "exposure", _check("exposure", self.exposure, 0.1, 4.0))

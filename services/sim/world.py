@@ -356,8 +356,7 @@ class World:
             raise WorldError(f"seed must be an integer, got {seed!r}")
         if not 0 <= n_distractors <= len(_DISTRACTORS):
             raise WorldError(f"n_distractors must be 0..{len(_DISTRACTORS)}, got {n_distractors!r}")
-        kinds = list(_CLIPS) + list(_DISTRACTORS[:n_distractors]) + (
-            list(_PLAIN) if plain_blocks else [])
+        kinds = list(_CLIPS) + list(_DISTRACTORS[:n_distractors])
         rng = np.random.default_rng(int(seed))
         intr = default_intrinsics()
         t_cam_base = invert(home_camera_pose())
@@ -365,30 +364,41 @@ class World:
         # Half the footprint of the home view on the table, a bound for sampling.
         half_u, half_v = 150.0, 115.0
         batch = 64
+
+        def place(kind: _Kind, placed: list, rng) -> bool:
+            w, l_, h = kind.size_mm
+            for _try in range(8):
+                # image v runs along base x, image u along base y
+                x = cx + rng.uniform(-half_v, half_v, batch)
+                y = cy + rng.uniform(-half_u, half_u, batch)
+                yaw = rng.uniform(0.0, 360.0, batch)
+                ok = _in_home_view(_box_corners_batch(w, l_, h, x, y, yaw), intr, t_cam_base,
+                                   VIEW_MARGIN_PX)
+                g = MIN_GAP_MM / 2
+                grown = _box_corners_batch(w + 2 * g, l_ + 2 * g, 0.0, x, y, yaw)[:, :4, :2]
+                for o in placed:
+                    ok &= ~_overlaps(grown, o.footprint(grow_mm=g))
+                if ok.any():
+                    i = int(np.argmax(ok))
+                    placed.append(cls._make(kind, float(x[i]), float(y[i]), float(yaw[i])))
+                    return True
+            return False
+
         for _attempt in range(50):
             placed: list[SceneObject] = []
-            for kind in kinds:
-                w, l_, h = kind.size_mm
-                for _try in range(8):
-                    # image v runs along base x, image u along base y
-                    x = cx + rng.uniform(-half_v, half_v, batch)
-                    y = cy + rng.uniform(-half_u, half_u, batch)
-                    yaw = rng.uniform(0.0, 360.0, batch)
-                    ok = _in_home_view(_box_corners_batch(w, l_, h, x, y, yaw), intr, t_cam_base,
-                                       VIEW_MARGIN_PX)
-                    g = MIN_GAP_MM / 2
-                    grown = _box_corners_batch(w + 2 * g, l_ + 2 * g, 0.0, x, y, yaw)[:, :4, :2]
-                    for o in placed:
-                        ok &= ~_overlaps(grown, o.footprint(grow_mm=g))
-                    if ok.any():
-                        i = int(np.argmax(ok))
-                        placed.append(cls._make(kind, float(x[i]), float(y[i]), float(yaw[i])))
-                        break
-                else:
-                    break
-            if len(placed) == len(kinds):
+            if not all(place(kind, placed, rng) for kind in kinds):
+                continue
+            if not plain_blocks:
                 return cls(placed, seed=int(seed))
-        raise WorldError(f"could not place {len(kinds)} objects for seed {seed}")
+            # the plain blocks are laid around the scene the seed gives without them (their
+            # own random stream), so the other objects keep their places
+            extra = np.random.default_rng([int(seed), 12])
+            for _more in range(50):
+                scene = list(placed)
+                if all(place(kind, scene, extra) for kind in _PLAIN):
+                    return cls(scene, seed=int(seed))
+        raise WorldError(f"could not place {len(kinds) + 2 * plain_blocks} objects for seed "
+                         f"{seed}")
 
     @staticmethod
     def _make(kind: _Kind, x: float, y: float, yaw: float) -> SceneObject:

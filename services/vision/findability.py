@@ -27,7 +27,7 @@ import numpy as np
 from services.vision.features import DetectorSettings
 from services.vision.models import Model
 
-__all__ = ["TestView", "FindabilityReport", "self_test", "TEST_SCALES", "test_views"]
+__all__ = ["SelfTestView", "FindabilityReport", "self_test", "TEST_SCALES", "self_test_views"]
 
 #: Linear scales tested (1 = as taught), two rotations each at the teaching light.
 TEST_SCALES = (0.6, 0.7, 0.85, 1.0, 1.25, 1.5)
@@ -52,7 +52,7 @@ _HINTS = {
 
 
 @dataclass(frozen=True)
-class TestView:
+class SelfTestView:
     """One test view and what identification made of it."""
 
     scale: float
@@ -72,13 +72,13 @@ class FindabilityReport:
 
     Attributes
     ----------
-    views : tuple of TestView
+    views : tuple of SelfTestView
     elapsed_s : float
     method : str
         The model's identification method.
     """
 
-    views: tuple[TestView, ...] = field(repr=False)
+    views: tuple[SelfTestView, ...] = field(repr=False)
     elapsed_s: float
     method: str
 
@@ -130,7 +130,7 @@ class FindabilityReport:
                 "views": [v.to_dict() for v in self.views]}
 
 
-def test_views() -> list[tuple[float, float, str, tuple, float]]:
+def self_test_views() -> list[tuple[float, float, str, tuple, float]]:
     """(scale, rotation deg, condition, gains, blur sigma) of every test view."""
     views, k = [], 0
     for s in TEST_SCALES:
@@ -188,8 +188,8 @@ def self_test(model: Model, frame: np.ndarray, roi, *, detector: DetectorSetting
     centre = np.array([x, y], float) + (model.centre_px if model.centre_px is not None
                                         else ((w - 1) / 2.0, (h - 1) / 2.0))
     idf = Identifier([model], detector=detector)
-    views = test_views()
-    out: list[TestView] = []
+    views = self_test_views()
+    out: list[SelfTestView] = []
     hh, ww = img.shape[:2]
     reach = 0.5 * max(TEST_SCALES) * math.hypot(w, h) + 32.0
     half = max(reach, 160.0), max(reach, 120.0)
@@ -225,7 +225,7 @@ def self_test(model: Model, frame: np.ndarray, roi, *, detector: DetectorSetting
                 reason = f"{dets[0].reason.value}: {reason}"
             elif dets:
                 reason = "found elsewhere"
-        out.append(TestView(scale, rot, label, bool(hit), reason))
+        out.append(SelfTestView(scale, rot, label, bool(hit), reason))
         if progress is not None:
             progress(i + 1, len(views))
     return FindabilityReport(tuple(out), time.perf_counter() - t0, model.method)
