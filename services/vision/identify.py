@@ -372,7 +372,8 @@ class Identifier:
             score = self._colour(e, fr, corners)
             col_ms = (time.perf_counter() - t2) * 1e3
             col_total += col_ms
-            shape = f"outline overlap {c.iou:.2f} >= {MIN_SHAPE_IOU}, scale {c.scale:.2f}"
+            shape = f"outline overlap {c.iou:.2f} >= {MIN_SHAPE_IOU}, scale {c.scale:.2f}" + (
+                " (cut by the image border: fitted to the part in view)" if c.cut else "")
             if score is not None and score < thr.min_colour_score:
                 out.append(make(k, Rejection.WRONG_COLOUR,
                                 f"colour {score:.0f} < {thr.min_colour_score:.0f} ({shape})",

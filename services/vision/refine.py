@@ -100,6 +100,10 @@ def refine_detection(frame: np.ndarray, crop: np.ndarray, detection: Detection, 
     if detection.homography is None or detection.centre is None:
         raise ValueError(f"detection of {detection.model_name!r} has no homography to refine "
                          f"({detection.detail})")
+    if getattr(detection, "method", "features") == "shape":
+        # a texture-poor object: nothing inside its outline for ECC to align (it slides
+        # on the flat colour); its outline fit is the measurement
+        return RefineResult(detection, False, float("nan"), 0.0)
     if not 0.0 <= inset < 0.4:
         raise ValueError(f"inset must be in [0, 0.4), got {inset!r}")
     h, w = crop.shape[:2]

@@ -9,7 +9,9 @@ a homography is found as the paper finds colour, then checked by its shape:
    connected regions (candidates, largest first).
 2. Each candidate of plausible size (the model's silhouette area times a scale in
    :data:`SCALE_RANGE` squared) is segmented again at full resolution in its box, its
-   holes filled. Its scale is ``sqrt(area / model area)``; its rotation is found from
+   darker side faces left out (:data:`TOP_FACE_LEVEL`), its holes filled. A region cut
+   by the image border is fitted to its part in view (centre, angle and scale
+   hill-climbed on the overlap). Its scale is ``sqrt(area / model area)``; its rotation is found from
    the principal axes of both silhouettes (second-order central moments: the axis
    direction modulo 180 deg; both directions are tried) or, for a silhouette that is
    not elongated, by trying every :data:`SWEEP_STEP_DEG` and refining. The model's
@@ -66,6 +68,20 @@ _ELONGATED = 1.15
 _WINDOW_BORDER = 0.025
 SWEEP_STEP_DEG = 6.0
 _OPEN = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+#: The top face is the region's bright part: pixels at least this share of the region's
+#: 90th-percentile brightness (max channel). Side faces, seen obliquely and lit from
+#: above, are darker (the sim's at 0.55 of the top); they would pull the centre sideways
+#: by the parallax between the two views and bias the 3-D position.
+TOP_FACE_LEVEL = 0.75
+
+
+def _top_face(mask: np.ndarray, image_bgr: np.ndarray) -> np.ndarray:
+    """``mask`` (0/1) without its pixels darker than TOP_FACE_LEVEL x its p90."""
+    if not mask.any():
+        return mask
+    v = image_bgr.max(axis=2)
+    ref = float(np.percentile(v[mask.astype(bool)], 90))
+    return mask & (v >= TOP_FACE_LEVEL * ref).astype(np.uint8)
 
 
 def _filled_largest(mask: np.ndarray) -> np.ndarray | None:
@@ -164,8 +180,9 @@ def shape_template(image_bgr: np.ndarray, roi, lut: np.ndarray) -> ShapeTemplate
     hh, ww = image_bgr.shape[:2]
     x0, y0 = max(0, x - w // 2), max(0, y - h // 2)
     x1, y1 = min(ww, x + w + w // 2), min(hh, y + h + h // 2)
-    bp = lut[light_bins(image_bgr[y0:y1, x0:x1])]
-    mask = cv2.morphologyEx((bp >= REGION_LEVEL).astype(np.uint8), cv2.MORPH_OPEN, _OPEN)
+    window = image_bgr[y0:y1, x0:x1]
+    mask = _top_face((lut[light_bins(window)] >= REGION_LEVEL).astype(np.uint8), window)
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _OPEN)
     n, labels = cv2.connectedComponents(mask, connectivity=8)
     if n <= 1:
         return None
@@ -201,6 +218,8 @@ class RegionCandidate:
     area_px : float
         The region's area.
     bbox : (x, y, w, h)
+    cut : bool
+        The region runs out of the image: fitted to the part in view.
     """
 
     similarity: np.ndarray = field(repr=False)
@@ -209,6 +228,7 @@ class RegionCandidate:
     angle_deg: float
     area_px: float
     bbox: tuple[int, int, int, int]
+    cut: bool = False
 
 
 def _similarity(t: ShapeTemplate, centre: np.ndarray, angle_deg: float, scale: float
@@ -221,9 +241,12 @@ def _similarity(t: ShapeTemplate, centre: np.ndarray, angle_deg: float, scale: f
     return out
 
 
-def _iou(t: ShapeTemplate, region: np.ndarray, origin: np.ndarray, sim: np.ndarray) -> float:
+def _iou(t: ShapeTemplate, region: np.ndarray, origin: np.ndarray, sim: np.ndarray, *,
+         outside_counts: bool = True) -> float:
     """IoU of the template warped by ``sim`` (into frame pixels) with ``region`` (a 0/1
-    mask whose pixel (0, 0) is frame pixel ``origin``)."""
+    mask whose pixel (0, 0) is frame pixel ``origin``). The template's part beyond the
+    region's box is missed too, unless ``outside_counts`` is False (the box reaches the
+    image border there: that part is out of view)."""
     shift = np.array([[1.0, 0.0, -origin[0]], [0.0, 1.0, -origin[1]], [0.0, 0.0, 1.0]])
     to_crop = np.array([[1.0, 0.0, t.origin[0]], [0.0, 1.0, t.origin[1]], [0.0, 0.0, 1.0]])
     m = (shift @ sim @ to_crop)[:2]
@@ -232,8 +255,35 @@ def _iou(t: ShapeTemplate, region: np.ndarray, origin: np.ndarray, sim: np.ndarr
     inter = int(np.count_nonzero(warped & region))
     union = int(np.count_nonzero(warped | region))
     # the part of the warped template that fell outside the region's box is missed too
-    outside = max(0.0, t.area * (sim[0, 0] ** 2 + sim[1, 0] ** 2) - np.count_nonzero(warped))
+    outside = max(0.0, t.area * (sim[0, 0] ** 2 + sim[1, 0] ** 2) - np.count_nonzero(warped)) \
+        if outside_counts else 0.0
     return inter / (union + outside) if union else 0.0
+
+
+def _refine_cut(t: ShapeTemplate, region: np.ndarray, origin: np.ndarray, fit):
+    """A region cut by the image border: its centroid and area are biased, so centre,
+    angle and scale are hill-climbed on the overlap, the part out of view not counted."""
+    iou, angle, scale, _area, centre = fit
+    p = np.array([centre[0], centre[1], angle, math.log(scale)])
+    steps = np.array([6.0, 6.0, 3.0, 0.05])
+
+    def score(q):
+        return _iou(t, region, origin, _similarity(t, q[:2], q[2], math.exp(q[3])),
+                    outside_counts=False)
+    best = score(p)
+    for _round in range(5):
+        improved = True
+        while improved:
+            improved = False
+            for k in range(4):
+                for sign in (-1.0, 1.0):
+                    q = p.copy()
+                    q[k] += sign * steps[k]
+                    v = score(q)
+                    if v > best:
+                        best, p, improved = v, q, True
+        steps /= 2
+    return best, p[2] % 360.0, math.exp(p[3]), _area, p[:2]
 
 
 def _fit(t: ShapeTemplate, region: np.ndarray, origin: np.ndarray):
@@ -293,20 +343,31 @@ def find_regions(frame_bgr: np.ndarray, lut: np.ndarray, template: ShapeTemplate
         pad = 6
         x0, y0 = max(0, x - pad), max(0, y - pad)
         x1, y1 = min(ww, x + w + pad), min(hh, y + h + pad)
-        full = (lut[light_bins(frame_bgr[y0:y1, x0:x1], gains)] >= REGION_LEVEL)
-        full = cv2.morphologyEx(full.astype(np.uint8), cv2.MORPH_OPEN, _OPEN)
+        box = frame_bgr[y0:y1, x0:x1]
+        full = _top_face((lut[light_bins(box, gains)] >= REGION_LEVEL).astype(np.uint8), box)
+        full = cv2.morphologyEx(full, cv2.MORPH_OPEN, _OPEN)
         region = _filled_largest(full)
         if region is None:
             continue
         fit = _fit(template, region, np.array([x0, y0], float))
         if fit is None:
             continue
+        cut = (x0 == 0 and region[:, 0].any()) or (y0 == 0 and region[0].any()) or \
+            (x1 == ww and region[:, -1].any()) or (y1 == hh and region[-1].any())
+        if cut:
+            # room for the whole template around the region (its rest is out of view)
+            grow = int(math.ceil(math.hypot(*template.mask.shape) * 1.3))
+            bx0, by0 = max(0, x0 - grow), max(0, y0 - grow)
+            bx1, by1 = min(ww, x1 + grow), min(hh, y1 + grow)
+            big = np.zeros((by1 - by0, bx1 - bx0), np.uint8)
+            big[y0 - by0:y1 - by0, x0 - bx0:x1 - bx0] = region
+            fit = _refine_cut(template, big, np.array([bx0, by0], float), fit)
         iou, angle, scale, area, centre = fit
         if not SCALE_RANGE[0] <= scale <= SCALE_RANGE[1]:
             continue
         sim = _similarity(template, centre, angle, scale)
         sim.setflags(write=False)
         out.append(RegionCandidate(sim, float(iou), float(scale), float(angle), float(area),
-                                   (x0, y0, x1 - x0, y1 - y0)))
+                                   (x0, y0, x1 - x0, y1 - y0), bool(cut)))
     out.sort(key=lambda c: -c.iou)
     return out
