@@ -61,7 +61,15 @@ def detection_label(d: Detection) -> str:
     colour = "–" if d.colour_score is None else f"{d.colour_score:.0f}"
     head = f"{d.model_name} ✓" if d.accepted else f"{d.model_name} ✗ {d.reason.value}"
     angle = "" if d.angle_deg is None else f" · {d.angle_deg:.1f}°"
-    return f"{head}\n{d.inliers} inliers · colour {colour}{angle}"
+    how = f"{d.inliers} inliers" if d.method == "features" else \
+        f"shape {d.shape_score or 0.0:.2f}"
+    return f"{head}\n{how} · colour {colour}{angle}"
+
+
+#: The heat map's legend: what it shows, and what the colour decision uses beyond it.
+HEAT_MAP_LEGEND = ("heat map: the paper's 16 × 16 hue–saturation back projection; the colour "
+                   "decision also has an achromatic bin and corrects the frame to the "
+                   "teaching light")
 
 
 class KeypointOverlay:
@@ -188,6 +196,12 @@ class HeatMapOverlay:
         self.item.setZValue(10)
         self.item.hide()  # until there is a back projection to show
         view_box.addItem(self.item, ignoreBounds=True)
+        self.legend = pg.TextItem(HEAT_MAP_LEGEND, anchor=(0.0, 0.0),
+                                  fill=pg.mkBrush(0, 0, 0, 150))
+        self.legend.setZValue(32)
+        self.legend.setPos(4, 4)
+        self.legend.hide()
+        view_box.addItem(self.legend, ignoreBounds=True)
         self.model_name = ""   # "" = the strongest back projection of all models
         self.shown_name: str | None = None
 
@@ -205,13 +219,16 @@ class HeatMapOverlay:
             img, self.shown_name = np.maximum.reduce(list(bps.values())), ""
         self.item.setImage(img, autoLevels=False, levels=(0, 255))
         self.item.show()
+        self.legend.show()
 
     def clear(self) -> None:
         self.item.hide()
+        self.legend.hide()
         self.shown_name = None
 
     def set_visible(self, on: bool) -> None:
         self.item.setVisible(on and self.shown_name is not None)
+        self.legend.setVisible(on and self.shown_name is not None)
 
 
 class MatchView(QtWidgets.QWidget):

@@ -365,7 +365,7 @@ class World:
         half_u, half_v = 150.0, 115.0
         batch = 64
 
-        def place(kind: _Kind, placed: list, rng) -> bool:
+        def place(kind: _Kind, placed: list, rng, batch: int = batch) -> bool:
             w, l_, h = kind.size_mm
             for _try in range(8):
                 # image v runs along base x, image u along base y
@@ -375,11 +375,16 @@ class World:
                 ok = _in_home_view(_box_corners_batch(w, l_, h, x, y, yaw), intr, t_cam_base,
                                    VIEW_MARGIN_PX)
                 g = MIN_GAP_MM / 2
-                grown = _box_corners_batch(w + 2 * g, l_ + 2 * g, 0.0, x, y, yaw)[:, :4, :2]
+                cand = np.flatnonzero(ok)  # the first candidate clear of all others wins
+                grown = _box_corners_batch(w + 2 * g, l_ + 2 * g, 0.0, x[cand], y[cand],
+                                           yaw[cand])[:, :4, :2]
                 for o in placed:
-                    ok &= ~_overlaps(grown, o.footprint(grow_mm=g))
-                if ok.any():
-                    i = int(np.argmax(ok))
+                    if not len(cand):
+                        break
+                    clear = ~_overlaps(grown, o.footprint(grow_mm=g))
+                    cand, grown = cand[clear], grown[clear]
+                if len(cand):
+                    i = int(cand[0])
                     placed.append(cls._make(kind, float(x[i]), float(y[i]), float(yaw[i])))
                     return True
             return False
@@ -393,9 +398,10 @@ class World:
             # the plain blocks are laid around the scene the seed gives without them (their
             # own random stream), so the other objects keep their places
             extra = np.random.default_rng([int(seed), 12])
-            for _more in range(50):
+            for _more in range(10):
                 scene = list(placed)
-                if all(place(kind, scene, extra) for kind in _PLAIN):
+                # many candidates at once: the view is crowded by now
+                if all(place(kind, scene, extra, 1024) for kind in _PLAIN):
                     return cls(scene, seed=int(seed))
         raise WorldError(f"could not place {len(kinds) + 2 * plain_blocks} objects for seed "
                          f"{seed}")

@@ -65,7 +65,7 @@ def test_overlays_are_updated_in_place(qtbot):
     items_before = list(pane.view_box.childGroup.childItems())
     kp, det, heat = KeypointOverlay(pane.view_box), DetectionOverlay(pane.view_box), \
         HeatMapOverlay(pane.view_box)
-    made = [kp.item, det.accepted_item, det.rejected_item, *det.labels, heat.item]
+    made = [kp.item, det.accepted_item, det.rejected_item, *det.labels, heat.item, heat.legend]
     n_items = len(pane.view_box.childGroup.childItems())
     assert not heat.item.isVisible(), "no heat map before there is a back projection"
     assert n_items == len(items_before) + len(made)
@@ -75,7 +75,8 @@ def test_overlays_are_updated_in_place(qtbot):
         for o in (kp, det, heat):
             o.update(r.identification)
         qtbot.wait(5)
-    assert [kp.item, det.accepted_item, det.rejected_item, *det.labels, heat.item] == made
+    assert [kp.item, det.accepted_item, det.rejected_item, *det.labels, heat.item,
+            heat.legend] == made
     assert len(pane.view_box.childGroup.childItems()) == n_items, "nothing added per result"
 
     last = results[-1].identification
@@ -99,6 +100,9 @@ def test_overlays_are_updated_in_place(qtbot):
     assert img.shape == (480, 640) and heat.item.isVisible()
     assert img[150:170, 260:300].mean() > 100 > img[320:360, 460:500].mean()
     assert heat.item.opacity() < 1.0 and heat.item.lut is not None
+    # its legend says what it shows and what the colour decision uses beyond it
+    assert heat.legend.isVisible() and "16 × 16" in heat.legend.toPlainText() \
+        and "achromatic" in heat.legend.toPlainText()
 
     # toggled off: hidden, and a later clear empties them
     for o in (kp, det, heat):
