@@ -50,7 +50,12 @@ from services.vision.histogram import (
     hs_bin_index,
 )
 from services.vision.models import CROP_PAD_PX, Model
-from services.vision.region import MIN_SHAPE_IOU, find_regions, template_from_outline
+from services.vision.region import (
+    MIN_IN_VIEW,
+    MIN_SHAPE_IOU,
+    find_regions,
+    template_from_outline,
+)
 from services.vision.results import Detection, Identification, Rejection, StageTimings
 
 __all__ = ["DEFAULT_DETECTOR", "OutlineLimits", "Identifier", "identify", "outline_problem", "in_plane_angle"]
@@ -363,6 +368,12 @@ class Identifier:
             centre = cv2.perspectiveTransform(e.centre.reshape(1, 1, 2), hom).reshape(2)
             angle = in_plane_angle(hom, e.centre)
             geo = dict(hom=hom, corners=corners, centre=centre, angle=angle, iou=c.iou)
+            if c.in_view < MIN_IN_VIEW:
+                out.append(make(k, Rejection.WRONG_SHAPE,
+                                f"cut by the image border: about {100 * c.in_view:.0f} % in "
+                                f"view < {100 * MIN_IN_VIEW:.0f} %, too little to fit its "
+                                "outline", iou=c.iou))
+                continue
             if c.iou < MIN_SHAPE_IOU:
                 out.append(make(k, Rejection.WRONG_SHAPE,
                                 f"outline overlap {c.iou:.2f} < {MIN_SHAPE_IOU} (scale "

@@ -53,6 +53,10 @@ REGION_LEVEL = 64
 #: the home view (side faces and lens distortion included) overlap their silhouette by
 #: 0.85-0.97; a 2:1 rectangle laid on a square of the same area by 0.55.
 MIN_SHAPE_IOU = 0.75
+#: A region cut by the image border is taken only when at least this share of the
+#: fitted outline is in view: with less, the fit trades scale against position (the
+#: plain block half out of view was off by 5 px); it is then not reported.
+MIN_IN_VIEW = 0.6
 #: Linear scales relative to the teaching view that are searched.
 SCALE_RANGE = (0.4, 2.5)
 #: A template's silhouette must fill at least this share of its crop.
@@ -220,6 +224,9 @@ class RegionCandidate:
     bbox : (x, y, w, h)
     cut : bool
         The region runs out of the image: fitted to the part in view.
+    in_view : float
+        Share of the object in view (1 when not cut); below :data:`MIN_IN_VIEW` the fit
+        is not to be trusted.
     """
 
     similarity: np.ndarray = field(repr=False)
@@ -229,6 +236,7 @@ class RegionCandidate:
     area_px: float
     bbox: tuple[int, int, int, int]
     cut: bool = False
+    in_view: float = 1.0
 
 
 def _similarity(t: ShapeTemplate, centre: np.ndarray, angle_deg: float, scale: float
@@ -262,8 +270,9 @@ def _iou(t: ShapeTemplate, region: np.ndarray, origin: np.ndarray, sim: np.ndarr
 
 def _refine_cut(t: ShapeTemplate, region: np.ndarray, origin: np.ndarray, fit):
     """A region cut by the image border: its centroid and area are biased, so centre,
-    angle and scale are hill-climbed on the overlap, the part out of view not counted."""
-    iou, angle, scale, _area, centre = fit
+    angle and scale are hill-climbed on the overlap, the part out of view not counted.
+    Returns ``(iou, angle, scale, area, centre, share of the fitted outline in view)``."""
+    iou, angle, scale, area, centre = fit
     p = np.array([centre[0], centre[1], angle, math.log(scale)])
     steps = np.array([6.0, 6.0, 3.0, 0.05])
 
@@ -283,7 +292,9 @@ def _refine_cut(t: ShapeTemplate, region: np.ndarray, origin: np.ndarray, fit):
                     if v > best:
                         best, p, improved = v, q, True
         steps /= 2
-    return best, p[2] % 360.0, math.exp(p[3]), _area, p[:2]
+    scale = math.exp(p[3])
+    in_view = float(np.count_nonzero(region)) / max(1.0, t.area * scale * scale)
+    return best, p[2] % 360.0, scale, area, p[:2], min(1.0, in_view)
 
 
 def _fit(t: ShapeTemplate, region: np.ndarray, origin: np.ndarray):
@@ -361,13 +372,18 @@ def find_regions(frame_bgr: np.ndarray, lut: np.ndarray, template: ShapeTemplate
             bx1, by1 = min(ww, x1 + grow), min(hh, y1 + grow)
             big = np.zeros((by1 - by0, bx1 - bx0), np.uint8)
             big[y0 - by0:y1 - by0, x0 - bx0:x1 - bx0] = region
-            fit = _refine_cut(template, big, np.array([bx0, by0], float), fit)
+            *fit, in_view = _refine_cut(template, big, np.array([bx0, by0], float), fit)
+            # the share in view, of the fitted outline and of the taught one (a smaller
+            # outline inside the part in view fits as well): too little is reported only
+            in_view = min(in_view, fit[3] / template.area)
+        else:
+            in_view = 1.0
         iou, angle, scale, area, centre = fit
         if not SCALE_RANGE[0] <= scale <= SCALE_RANGE[1]:
             continue
         sim = _similarity(template, centre, angle, scale)
         sim.setflags(write=False)
         out.append(RegionCandidate(sim, float(iou), float(scale), float(angle), float(area),
-                                   (x0, y0, x1 - x0, y1 - y0), bool(cut)))
+                                   (x0, y0, x1 - x0, y1 - y0), bool(cut), float(in_view)))
     out.sort(key=lambda c: -c.iou)
     return out
