@@ -47,7 +47,8 @@ _HINTS = {
     "white balance": "fix the camera's white balance, or lower the model's min colour score",
     "blur": "keep the camera still and in focus while identifying, or teach a more "
             "textured side of the object",
-    "rotation": "teach it with a box around the whole object (its outline decides)",
+    "rotation": "it is found only part of the time at that size: teach from nearer, or "
+                "with the box around the whole object",
 }
 
 
@@ -106,7 +107,7 @@ class FindabilityReport:
             inside = [v for v in nominal if not v.found and min(good) <= v.scale <= max(good)]
             if inside:
                 turns = ", ".join(f"{v.rotation_deg:.0f}° at {v.scale:g}×" for v in inside)
-                out.append(f"fails turned {turns}: {_HINTS['rotation']}")
+                out.append(f"fails at some rotations ({turns}): {_HINTS['rotation']}")
         elif bad:
             out.append("not found at any scale or rotation at the teaching light: "
                        f"{nominal[0].reason if nominal else ''}")
