@@ -365,9 +365,9 @@ class World:
         half_u, half_v = 150.0, 115.0
         batch = 64
 
-        def place(kind: _Kind, placed: list, rng, batch: int = batch) -> bool:
+        def place(kind: _Kind, placed: list, rng, batch: int = batch, tries: int = 8) -> bool:
             w, l_, h = kind.size_mm
-            for _try in range(8):
+            for _try in range(tries):
                 # image v runs along base x, image u along base y
                 x = cx + rng.uniform(-half_v, half_v, batch)
                 y = cy + rng.uniform(-half_u, half_u, batch)
@@ -398,10 +398,10 @@ class World:
             # the plain blocks are laid around the scene the seed gives without them (their
             # own random stream), so the other objects keep their places
             extra = np.random.default_rng([int(seed), 12])
-            for _more in range(10):
+            for _more in range(3):
                 scene = list(placed)
-                # many candidates at once: the view is crowded by now
-                if all(place(kind, scene, extra, 1024) for kind in _PLAIN):
+                # many candidates, few rounds: the view is crowded by now
+                if all(place(kind, scene, extra, 4096, 4) for kind in _PLAIN):
                     return cls(scene, seed=int(seed))
         raise WorldError(f"could not place {len(kinds) + 2 * plain_blocks} objects for seed "
                          f"{seed}")
