@@ -49,6 +49,7 @@ __all__ = [
     "Chessboard",
     "World",
     "WorldError",
+    "PLAIN_BLOCKS",
 ]
 
 HOME_POSE = Pose(450.0, 0.0, 400.0, 180.0, 0.0, 0.0)
@@ -127,14 +128,29 @@ _DISTRACTORS = (
     _Kind("purple_block", "purple", (150, 60, 125), (36.0, 50.0, 20.0), 6006),
     _Kind("cyan_strip", "cyan", (205, 200, 45), (24.0, 80.0, 4.0), 7007),
 )
+#: Texture-poor objects: one flat colour with a faint mottle (print_seed seeds it), no
+#: print, so feature detectors find almost nothing on them. Low, so that their side
+#: faces (the same hue, darker) add little to their outline seen from above. In a
+#: scene only when asked (``World.random(..., plain_blocks=True)``, ``gripsight sim
+#: --plain-blocks``): adding them to the default scenes would move other objects.
+_PLAIN = (
+    _Kind("plain_block", "magenta", (120, 35, 165), (36.0, 56.0, 12.0), 8008),
+    _Kind("plain_white_block", "white", (232, 234, 235), (44.0, 44.0, 12.0), 9009),
+)
+#: Names of the plain (texture-poor) objects.
+PLAIN_BLOCKS = tuple(k.name for k in _PLAIN)
 
 
 @functools.lru_cache(maxsize=16)
 def _texture_for(kind: _Kind) -> np.ndarray:
     """The kind's tinted print (cached and read-only: every scene shares it)."""
     w, l_, _ = kind.size_mm
-    grey = textures.print_pattern(kind.print_seed, int(round(w * textures.PX_PER_MM)),
-                                  int(round(l_ * textures.PX_PER_MM)))
+    size = (int(round(w * textures.PX_PER_MM)), int(round(l_ * textures.PX_PER_MM)))
+    if kind in _PLAIN:
+        tex = textures.tint(textures.plain_surface(kind.print_seed, *size), kind.bgr)
+        tex.setflags(write=False)
+        return tex
+    grey = textures.print_pattern(kind.print_seed, *size)
     tex = textures.tint(grey, kind.bgr)
     tex.setflags(write=False)
     return tex
@@ -367,8 +383,10 @@ class World:
     # --- construction ------------------------------------------------------------------
 
     @classmethod
-    def random(cls, seed: int, *, n_distractors: int = 3, layout: str = "paper") -> World:
-        """The paper's scene: a yellow and a white clip plus ``n_distractors`` others.
+    def random(cls, seed: int, *, n_distractors: int = 3, layout: str = "paper",
+               plain_blocks: bool = False) -> World:
+        """The paper's scene: a yellow and a white clip plus ``n_distractors`` others,
+        and with ``plain_blocks`` the texture-poor blocks (:data:`PLAIN_BLOCKS`) too.
 
         Positions and yaws (0-360 deg) are drawn from ``seed`` (deterministic); all
         objects lie fully inside the home view with a margin of
@@ -400,32 +418,56 @@ class World:
         # Half the footprint of the home view on the table, a bound for sampling.
         half_u, half_v = 150.0, 115.0
         batch = 64
+
+        def near_border(boxes):
+            return _near_border(boxes, intr, t_cam_base, side)
+
+        def place(kind: _Kind, placed: list, rng, batch: int = batch, tries: int = 8,
+                  want=None) -> bool:
+            w, l_, h = kind.size_mm
+            for _try in range(tries):
+                # image v runs along base x, image u along base y
+                x = cx + rng.uniform(-half_v, half_v, batch)
+                y = cy + rng.uniform(-half_u, half_u, batch)
+                yaw = rng.uniform(0.0, 360.0, batch)
+                boxes = _box_corners_batch(w, l_, h, x, y, yaw)
+                ok = _in_home_view(boxes, intr, t_cam_base, VIEW_MARGIN_PX)
+                if want is not None:
+                    ok &= want(boxes)
+                g = MIN_GAP_MM / 2
+                cand = np.flatnonzero(ok)  # the first candidate clear of all others wins
+                grown = _box_corners_batch(w + 2 * g, l_ + 2 * g, 0.0, x[cand], y[cand],
+                                           yaw[cand])[:, :4, :2]
+                for o in placed:
+                    if not len(cand):
+                        break
+                    clear = ~_overlaps(grown, o.footprint(grow_mm=g))
+                    cand, grown = cand[clear], grown[clear]
+                if len(cand):
+                    i = int(cand[0])
+                    placed.append(cls._make(kind, float(x[i]), float(y[i]), float(yaw[i])))
+                    return True
+            return False
+
         for _attempt in range(50):
             placed: list[SceneObject] = []
-            for kind in kinds:
-                w, l_, h = kind.size_mm
-                for _try in range(8):
-                    # image v runs along base x, image u along base y
-                    x = cx + rng.uniform(-half_v, half_v, batch)
-                    y = cy + rng.uniform(-half_u, half_u, batch)
-                    yaw = rng.uniform(0.0, 360.0, batch)
-                    boxes = _box_corners_batch(w, l_, h, x, y, yaw)
-                    ok = _in_home_view(boxes, intr, t_cam_base, VIEW_MARGIN_PX)
-                    if side is not None and kind is _CLIPS[0]:
-                        ok &= _near_border(boxes, intr, t_cam_base, side)
-                    g = MIN_GAP_MM / 2
-                    grown = _box_corners_batch(w + 2 * g, l_ + 2 * g, 0.0, x, y, yaw)[:, :4, :2]
-                    for o in placed:
-                        ok &= ~_overlaps(grown, o.footprint(grow_mm=g))
-                    if ok.any():
-                        i = int(np.argmax(ok))
-                        placed.append(cls._make(kind, float(x[i]), float(y[i]), float(yaw[i])))
-                        break
-                else:
-                    break
-            if len(placed) == len(kinds):
+            if not all(place(kind, placed, rng,
+                             want=near_border if side is not None and kind is _CLIPS[0]
+                             else None)
+                       for kind in kinds):
+                continue
+            if not plain_blocks:
                 return cls(placed, seed=int(seed))
-        raise WorldError(f"could not place {len(kinds)} objects for seed {seed}")
+            # the plain blocks are laid around the scene the seed gives without them (their
+            # own random stream), so the other objects keep their places
+            extra = np.random.default_rng([int(seed), 12])
+            for _more in range(3):
+                scene = list(placed)
+                # many candidates, few rounds: the view is crowded by now
+                if all(place(kind, scene, extra, 4096, 4) for kind in _PLAIN):
+                    return cls(scene, seed=int(seed))
+        raise WorldError(f"could not place {len(kinds) + 2 * plain_blocks} objects for seed "
+                         f"{seed}")
 
     @staticmethod
     def _make(kind: _Kind, x: float, y: float, yaw: float) -> SceneObject:
