@@ -173,8 +173,11 @@ def test_loose_teaching_box_still_accepts_yellow_and_rejects_white(cell):
     yellow, white, other, plain_white, rows = [], [], 0, 0, []
     for k in range(N_LOOSE):
         model, spec = _teach_loose(cell, 500 + k)
+        # the first version's model: the whole box's H-S histogram and nothing else (no
+        # background taken out, no light-stable colour: the paper's check alone)
         plain = dataclasses.replace(model, histogram=hs_histogram(model.crop),
-                                    background_share=None)
+                                    background_share=None, light_histogram=None,
+                                    reference_bgr=None)
         world = World.random(2000 + k)
         frame = renderer.render(world, t_cam)
         truth = {n: _top_face_px(intr, t_cam, world, world.get(n), [(0.0, 0.0)])[0]
