@@ -81,7 +81,7 @@ class SimProcess:
 
     @classmethod
     def start(cls, seed: int = 1, *, fps: float = 25.0, log_path: str | os.PathLike | None = None,
-              timeout_s: float = 15.0, extra_args: tuple[str, ...] | list[str] = (),
+              timeout_s: float = 30.0, extra_args: tuple[str, ...] | list[str] = (),
               robot: str = "line", gripper: str = "sentence") -> SimProcess:
         """Launch the cell and wait for its ready line.
 
