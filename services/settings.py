@@ -80,6 +80,18 @@ class RobotSettings:
                                  "Workspace upper corner (x, y, z) of the flange, base frame")
     home_pose: tuple = _f((450.0, 0.0, 400.0, 180.0, 0.0, 0.0), "mm, deg",
                           "Home pose (x, y, z, rx, ry, rz) of the flange")
+    ur_secondary_port: int = _f(30002, "", "UR controller: secondary client interface port "
+                                "(URScript); robot.port is the RTDE port (30004)",
+                                minimum=1, maximum=65535)
+    ur_dashboard_port: int = _f(29999, "", "UR controller: Dashboard server port",
+                                minimum=1, maximum=65535)
+    ur_rtde_hz: float = _f(125.0, "Hz", "UR controller: RTDE state rate (CB3 up to 125 Hz, "
+                           "e-Series up to 500 Hz)", minimum=1.0, maximum=500.0)
+    ur_acceleration_mm_s2: float = _f(1200.0, "mm/s²", "UR controller: tool acceleration of "
+                                      "every movel", minimum=10.0, maximum=5000.0)
+    ur_position_tolerance_mm: float = _f(1.0, "mm", "UR controller: a motion is done when "
+                                         "the TCP rests this close to the target",
+                                         minimum=0.01, maximum=20.0)
 
 
 @dataclass(frozen=True)

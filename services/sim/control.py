@@ -137,6 +137,40 @@ def _gripper_fault(cell, req):
         return {"gripper": cell.gripper.status()}
 
 
+def _ur(cell):
+    if getattr(cell, "robot_kind", "line") != "ur":
+        raise _Refused("the simulated robot is not a Universal Robots controller "
+                       "(start the cell with --robot ur)")
+    return cell.robot
+
+
+def _ur_fault(cell, req):
+    return {"ur": _ur(cell).fault(_str(req, "fault"))}
+
+
+def _ur_state(cell, req):
+    ur = _ur(cell)
+    power = _str(req, "power") if "power" in req else None
+    remote = _flag(req, "remote") if "remote" in req else None
+    lock_s = _num(req, "protective_lock_s", required=False)
+    if lock_s is not None and lock_s < 0:
+        raise _Refused(f"'protective_lock_s' must be >= 0, got {lock_s}")
+    return {"ur": ur.set_state(power=power, remote=remote, protective_lock_s=lock_s)}
+
+
+def _ur_drop_rtde(cell, req):
+    return {"dropped": _ur(cell).drop_rtde()}
+
+
+def _ur_inject_rtde(cell, req):
+    text = _str(req, "hex")
+    try:
+        data = bytes.fromhex(text)
+    except ValueError:
+        raise _Refused(f"'hex' is not hexadecimal bytes: {text[:40]!r}") from None
+    return {"clients": _ur(cell).inject_rtde(data), "bytes": len(data)}
+
+
 def _stats(cell, req):
     return cell.stats()
 
@@ -150,6 +184,8 @@ COMMANDS = {
     "remove": _remove, "mode": _mode, "home": _home, "teleport": _teleport,
     "robot_server": _robot_server, "robot_mute": _robot_mute, "gripper_inject": _gripper_inject,
     "gripper_fault": _gripper_fault, "gripper_mute": _gripper_mute,
+    "ur_fault": _ur_fault, "ur_state": _ur_state, "ur_drop_rtde": _ur_drop_rtde,
+    "ur_inject_rtde": _ur_inject_rtde,
 }
 
 

@@ -32,7 +32,7 @@ import numpy as np
 from services.geometry import Pose, matrix_to_pose, pose_to_matrix
 from services.robot import protocol as rp
 
-__all__ = ["RobotServer", "reach_problem", "SHOULDER_MM", "REACH_MIN_MM", "REACH_MAX_MM",
+__all__ = ["RobotServer", "reach_problem", "ArmMotion", "plan_linear", "SHOULDER_MM", "REACH_MIN_MM", "REACH_MAX_MM",
            "MIN_Z_MM", "MAX_SPEED_MM_S", "MAX_ROT_DEG_S", "UPDATE_HZ"]
 
 log = logging.getLogger("gripsight.sim.robot")
@@ -73,17 +73,17 @@ def reach_problem(p: np.ndarray, start: np.ndarray | None = None) -> str | None:
 
 
 @dataclass
-class _Motion:
-    id: int
-    conn: _Connection
+class ArmMotion:
+    """One straight-line flange motion of the simulated arm (shared by every controller
+    kind): the position is interpolated linearly, the rotation by slerp, over
+    ``duration`` seconds from ``t0`` (monotonic)."""
+
     t0: float
     duration: float
     p0: np.ndarray
     p1: np.ndarray
     r0: np.ndarray
     rvec: np.ndarray  # rotation vector of R0^T R1, radians
-    ok_sent: threading.Event
-
 
     def at(self, now: float) -> tuple[np.ndarray, bool]:
         s = 1.0 if self.duration <= 0 else min(1.0, max(0.0, (now - self.t0) / self.duration))
@@ -92,6 +92,45 @@ class _Motion:
         rs, _ = cv2.Rodrigues(self.rvec * s)
         t[:3, :3] = self.r0 @ rs
         return t, s >= 1.0
+
+    def velocity(self, now: float) -> tuple[np.ndarray, np.ndarray]:
+        """Flange (linear mm/s, angular rad/s) in the base frame at ``now``."""
+        if self.duration <= 0 or not 0.0 <= now - self.t0 < self.duration:
+            return np.zeros(3), np.zeros(3)
+        return (self.p1 - self.p0) / self.duration, self.r0 @ self.rvec / self.duration
+
+
+def plan_linear(start: np.ndarray, target: np.ndarray, speed_mm_s: float, *,
+                t0: float | None = None) -> ArmMotion | str:
+    """The motion from flange pose ``start`` to ``target`` ((4, 4) each) at ``speed_mm_s``
+    (rotation at :data:`MAX_ROT_DEG_S`; the longer of the two), or why it is unreachable."""
+    problem = reach_problem(target[:3, 3], start[:3, 3])
+    if problem is not None:
+        return problem
+    rvec, _ = cv2.Rodrigues(start[:3, :3].T @ target[:3, :3])
+    rvec = rvec.ravel()
+    dist = float(np.linalg.norm(target[:3, 3] - start[:3, 3]))
+    angle = math.degrees(float(np.linalg.norm(rvec)))
+    duration = max(dist / speed_mm_s, angle / MAX_ROT_DEG_S)
+    return ArmMotion(time.monotonic() if t0 is None else t0, duration, start[:3, 3].copy(),
+                     target[:3, 3].copy(), start[:3, :3].copy(), rvec)
+
+
+@dataclass
+class _Motion:
+    """A line-protocol motion: the arm's motion and who to tell when it ends."""
+
+    id: int
+    conn: _Connection
+    arm: ArmMotion
+    ok_sent: threading.Event
+
+    @property
+    def duration(self) -> float:
+        return self.arm.duration
+
+    def at(self, now: float) -> tuple[np.ndarray, bool]:
+        return self.arm.at(now)
 
 
 class _Connection:
@@ -376,16 +415,11 @@ class RobotServer:
             else:
                 busy = None
                 start = self._cell.world.T_base_flange.copy()
-                problem = reach_problem(target[:3, 3], start[:3, 3])
+                plan = plan_linear(start, target, req.speed)
+                problem = plan if isinstance(plan, str) else None
                 if problem is None:
-                    rvec, _ = cv2.Rodrigues(start[:3, :3].T @ target[:3, :3])
-                    rvec = rvec.ravel()
-                    dist = float(np.linalg.norm(target[:3, 3] - start[:3, 3]))
-                    angle = math.degrees(float(np.linalg.norm(rvec)))
-                    duration = max(dist / req.speed, angle / MAX_ROT_DEG_S)
-                    motion = _Motion(req.id, conn, time.monotonic(), duration,
-                                     start[:3, 3].copy(), target[:3, 3].copy(),
-                                     start[:3, :3].copy(), rvec, threading.Event())
+                    motion = _Motion(req.id, conn, plan, threading.Event())
+                    duration = plan.duration
                     self._motion = motion
                     self._wake.set()
         if busy is None and problem is None:
