@@ -54,8 +54,9 @@ class ScriptError(ValueError):
 def rotation_vector(r: np.ndarray) -> np.ndarray:
     """(3,) rotation vector (axis * angle, radians, angle in [0, pi]) of a (3, 3) rotation.
 
-    Near pi the axis is taken from ``R + I = 2 n n^T`` (the sine-based formula divides by
-    ~0 there), signed so that its largest component is positive.
+    Near pi the axis is taken from the symmetric part, ``sym(R) = cos I + (1 - cos) n n^T``
+    (the sine-based formula divides by ~0 there), signed by the antisymmetric part; at pi
+    itself (no sign left) so that its largest component is positive.
     """
     r = np.asarray(r, dtype=float)
     if r.shape != (3, 3) or not np.all(np.isfinite(r)):
@@ -67,15 +68,16 @@ def rotation_vector(r: np.ndarray) -> np.ndarray:
     w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
     if math.pi - angle > 1e-4:
         return w / (2.0 * math.sin(angle)) * angle
-    # near pi: n n^T = (R + I) / 2 (exact at pi); take the column of the largest diagonal
-    b = (r + np.eye(3)) / 2.0
+    # near pi: sym(R) = cos I + (1 - cos) n n^T, so n n^T = (sym(R) - cos I) / (1 - cos);
+    # take the column of the largest diagonal, signed by the antisymmetric part
+    b = ((r + r.T) / 2.0 - cos * np.eye(3)) / (1.0 - cos)
     k = int(np.argmax(np.diag(b)))
     n = b[:, k] / math.sqrt(max(b[k, k], 1e-300))
     n /= np.linalg.norm(n)
-    if np.dot(n, w) < 0:  # the antisymmetric part still carries the sign below pi
-        n = -n
     if np.linalg.norm(w) < _NEAR_PI:  # at pi itself: a fixed choice of sign
         n = n * (1.0 if n[int(np.argmax(np.abs(n)))] > 0 else -1.0)
+    elif np.dot(n, w) < 0:  # w = 2 sin(angle) n
+        n = -n
     return n * angle
 
 
