@@ -158,6 +158,10 @@ def _ur_state(cell, req):
     return {"ur": ur.set_state(power=power, remote=remote, protective_lock_s=lock_s)}
 
 
+def _ur_reset(cell, req):
+    return {"ur": _ur(cell).reset()}
+
+
 def _ur_drop_rtde(cell, req):
     return {"dropped": _ur(cell).drop_rtde()}
 
@@ -184,8 +188,8 @@ COMMANDS = {
     "remove": _remove, "mode": _mode, "home": _home, "teleport": _teleport,
     "robot_server": _robot_server, "robot_mute": _robot_mute, "gripper_inject": _gripper_inject,
     "gripper_fault": _gripper_fault, "gripper_mute": _gripper_mute,
-    "ur_fault": _ur_fault, "ur_state": _ur_state, "ur_drop_rtde": _ur_drop_rtde,
-    "ur_inject_rtde": _ur_inject_rtde,
+    "ur_reset": _ur_reset, "ur_fault": _ur_fault, "ur_state": _ur_state,
+    "ur_drop_rtde": _ur_drop_rtde, "ur_inject_rtde": _ur_inject_rtde,
 }
 
 

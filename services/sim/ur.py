@@ -20,7 +20,7 @@ RUNNING, the safety mode NORMAL and remote control on; a line outside the subset
 compile error and the program does not start. The simulator models the flange, not the
 joints: ``actual_q`` and the other joint outputs are ``NOT_FOUND``.
 
-Control-port commands (``services.sim.control``): ``ur_fault`` (protective stop,
+Control-port commands (``services.sim.control``): ``ur_reset``, ``ur_fault`` (protective stop,
 emergency stop and its release, safeguard stop and its release), ``ur_state`` (read;
 power off, local/remote control, how long a protective stop stays locked),
 ``ur_drop_rtde`` (close the RTDE connections), ``ur_inject_rtde`` (raw bytes to the RTDE
@@ -355,6 +355,15 @@ class URController:
                 self.protective_lock_s = float(protective_lock_s)
         if power == "off":
             self._end_program("powered off")
+        return self.state()
+
+    def reset(self) -> dict:
+        """Test set-up: powered, brakes released, safety NORMAL, remote control, the
+        default protective-stop lock, no program running."""
+        self._end_program("reset (control port)")
+        with self._cell.lock:
+            self.robot_mode, self.safety_mode, self.remote_control = RUNNING, NORMAL, True
+            self.protective_lock_s, self._popup = PROTECTIVE_LOCK_S, ""
         return self.state()
 
     def state(self) -> dict:
