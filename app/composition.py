@@ -122,6 +122,7 @@ class Console(QtCore.QObject):
         from app.vision_wiring import attach_vision; self.vision = attach_vision(self)  # noqa: E702, I001
         from app.pick_wiring import attach_pick; self.pick = attach_pick(self)  # noqa: E702, I001
         from app.calibration_wiring import attach_calibration; self.calibration = attach_calibration(self)  # noqa: E702, I001, E501
+        from app.ur_wiring import attach_ur; self.ur = attach_ur(self)  # noqa: E702, I001
 
     # --- start and stop -----------------------------------------------------------------
     def start(self) -> None:
@@ -163,6 +164,8 @@ class Console(QtCore.QObject):
         if self._capture is not None:
             self._capture[1].frame_ready.disconnect(self._pull_frame)
         self.calibration.shutdown()
+        if self.ur is not None:
+            self.ur.shutdown()
         self.pick.shutdown()
         self.vision.shutdown()
         if self._capture is not None:

@@ -108,7 +108,8 @@ class URRobotLink(line_link.RobotLink):
         self._last_pose_emit = self._last_state_emit = -1e9
         self._motion: PendingCommand | None = None
         self._stops: list[PendingCommand] = []
-        self._pose_waiters: list[PendingCommand] = []
+        self._pose_waiters: list[tuple[PendingCommand, float]] = []
+        self._clock_offset: float | None = None  # local monotonic - controller timestamp
         self._tcp_set = False
 
         self._secondary = QtNetwork.QTcpSocket(self)
@@ -306,6 +307,7 @@ class URRobotLink(line_link.RobotLink):
         self._watchdog.stop()
         self._setup_step = None
         self.state_now = None
+        self._clock_offset = None
         self._stamps.clear()
         super()._close_transport()
         if moving and self.secondary_connected:
@@ -364,9 +366,11 @@ class URRobotLink(line_link.RobotLink):
                               f"robot: {st.robot_mode_name}, safety {st.safety_name}, "
                               f"program {st.runtime_name}")
             self._emit_state(st)
-        if self._pose_waiters:
-            waiters, self._pose_waiters = self._pose_waiters, []
-            for cmd in waiters:
+        sampled = self._sampled_at(st.timestamp, now)
+        ready = [c for c, asked in self._pose_waiters if sampled >= asked]
+        if ready:
+            self._pose_waiters = [(c, t) for c, t in self._pose_waiters if c not in ready]
+            for cmd in ready:
                 self._finish(cmd, st.pose)
             self._last_pose_emit = now
             self.pose_received.emit(st.pose)
@@ -379,6 +383,17 @@ class URRobotLink(line_link.RobotLink):
             self._secondary.write(us.tcp_program())
         self._judge_motion(st)
         self._judge_stops(st)
+
+    def _sampled_at(self, timestamp: float, received: float) -> float:
+        """When (local monotonic) a package was sampled, to within the smallest latency
+        seen: the offset is the least ``received - timestamp``, allowed to creep up by
+        10 us a package so that the two clocks may drift apart."""
+        off = received - timestamp
+        if self._clock_offset is None or off < self._clock_offset:
+            self._clock_offset = off
+        else:
+            self._clock_offset += min(off - self._clock_offset, 1e-5)
+        return timestamp + self._clock_offset
 
     def _emit_state(self, st: URState) -> None:
         self._last_state_emit = time.monotonic()
@@ -536,14 +551,15 @@ class URRobotLink(line_link.RobotLink):
                 self._finish(cmd, None)
 
     def get_pose(self) -> PendingCommand:
-        """The flange pose of the next RTDE package: ``done(Pose)`` (and ``pose_received``)."""
+        """The flange pose of the first RTDE package sampled after this call (not one
+        already on its way): ``done(Pose)``, and ``pose_received``."""
         cmd = PendingCommand(self._new_id(), "POSE")
         if self._state != "connected":
             cmd.fail_soon(self.NOT_CONNECTED)
             return cmd
         self._track(cmd, self.settings.command_timeout_s, lambda c: self._fail(
             c, f"no RTDE package within {self.settings.command_timeout_s:g} s"))
-        self._pose_waiters.append(cmd)
+        self._pose_waiters.append((cmd, time.monotonic()))
         return cmd
 
     def ping(self) -> PendingCommand:
