@@ -52,6 +52,7 @@ def test_scene_place_remove_mode(sim):
     ("teleport", {"pose": [1, 2]}, "'pose' must be a list"),
     ("robot_server", {"up": "yes"}, "'up' must be true or false"),
     ("robot_mute", {"mute": 1}, "'mute' must be true or false"),
+    ("ur_fault", {"fault": "protective_stop"}, "not a Universal Robots controller"),
     ("gripper_mute", {"mute": None}, "'mute' must be true or false"),
     ("gripper_inject", {"hex": "zz"}, "not hexadecimal"),
     ("scene", {"seed": -3}, "'seed' must be >= 0"),
