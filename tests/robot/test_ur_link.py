@@ -94,6 +94,9 @@ def test_the_link_moves_the_arm_and_reads_its_pose(qtbot, make_ur_link, ur_sim):
     assert Pose(*ur_sim.truth()["flange"]).distance_to(target) < 0.01
     got = _finish(qtbot, link.get_pose())
     assert got.result.distance_to(target) < 0.01
+    ur_sim.control("home")  # moved behind the link's back: the next read must see it
+    got = _finish(qtbot, link.get_pose())
+    assert got.result.distance_to(HOME) < 0.01
     ping = _finish(qtbot, link.ping())
     assert ping.state == "done" and 0 < ping.result < 1
 
@@ -217,7 +220,7 @@ def test_a_silent_controller_is_a_lost_link(qtbot, make_ur_link, ur_sim):
     link.disconnected.connect(reasons.append)
     ur_sim.control("robot_mute", mute=True)
     t0 = time.monotonic()
-    qtbot.waitUntil(lambda: bool(reasons), timeout=2000)
-    assert "no RTDE data for" in reasons[0] and time.monotonic() - t0 < 1.5
+    qtbot.waitUntil(lambda: bool(reasons), timeout=3000)
+    assert "no RTDE data for" in reasons[0] and time.monotonic() - t0 < 2.0
     ur_sim.control("robot_mute", mute=False)
     qtbot.waitUntil(lambda: link.state == "connected", timeout=8000)

@@ -13,7 +13,8 @@ socket, with RTDE packets instead of lines.
   version read, the output recipe set up (:data:`services.robot.ur.state.REQUIRED`, plus
   the optional outputs the controller has) and the stream started;
 * a controller whose stream stops with the connection open for :data:`SILENCE_S` (or
-  ten sample periods, if longer) is a link loss, as is a closed connection;
+  ten sample periods, if longer; bytes already received count) is a link loss, as is a
+  closed connection;
 * a motion is one program on the secondary interface that sets the TCP to the flange,
   writes its tag to output register 24, runs ``movel`` and writes the tag to register
   25. It is accepted when RTDE shows register 24 = tag, done when register 25 = tag with
@@ -59,7 +60,7 @@ from services.settings import RobotSettings
 
 __all__ = ["URRobotLink", "SILENCE_S"]
 
-SILENCE_S = 0.5
+SILENCE_S = 1.0  # a loaded console or controller host can stall for half a second
 _ENDED_SAMPLES = 3          # stopped samples before "the program ended without DONE"
 _STATE_EMIT_S = 0.1         # ur_state at most this often (and on every mode change)
 _TAG_SPAN = 2**31 - 2
@@ -329,6 +330,9 @@ class URRobotLink(line_link.RobotLink):
             return
         limit = max(SILENCE_S, 10.0 / self._frequency())
         quiet = time.monotonic() - self._last_data
+        if quiet > limit and (self._sock.bytesAvailable() or self._sock.waitForReadyRead(0)):
+            self._on_ready_read()  # this thread was busy, not the controller silent
+            quiet = time.monotonic() - self._last_data
         if quiet > limit:
             self._drop(f"{self.LINK_LOST} (no RTDE data for {quiet:.1f} s; the RTDE "
                        "connection is open but silent)", retry=True)
