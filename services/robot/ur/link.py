@@ -112,6 +112,7 @@ class URRobotLink(line_link.RobotLink):
         self._pose_waiters: list[tuple[PendingCommand, float]] = []
         self._clock_offset: float | None = None  # local monotonic - controller timestamp
         self._tcp_set = False
+        self._suspect = False  # the last silence check was past the limit
 
         self._secondary = QtNetwork.QTcpSocket(self)
         self._secondary.connected.connect(self._on_secondary_connected)
@@ -297,6 +298,7 @@ class URRobotLink(line_link.RobotLink):
         v = ".".join(map(str, self.controller_version or ()))
         self.log.emit("info", f"robot: RTDE from controller {v}: {len(self._recipe.names)} "
                               f"outputs at {self._frequency():g} Hz")
+        self._suspect = False
         self._watchdog.start()
 
     # --- the transport and the words ---------------------------------------------------
@@ -330,10 +332,13 @@ class URRobotLink(line_link.RobotLink):
             return
         limit = max(SILENCE_S, 10.0 / self._frequency())
         quiet = time.monotonic() - self._last_data
-        if quiet > limit and (self._sock.bytesAvailable() or self._sock.waitForReadyRead(0)):
-            self._on_ready_read()  # this thread was busy, not the controller silent
-            quiet = time.monotonic() - self._last_data
-        if quiet > limit:
+        if quiet <= limit:
+            self._suspect = False
+        elif self._sock.bytesAvailable() or not self._suspect:
+            # bytes waiting, or the first check past the limit: this thread may have been
+            # busy, not the controller silent; the event loop reads what came, then check
+            self._suspect = True
+        else:
             self._drop(f"{self.LINK_LOST} (no RTDE data for {quiet:.1f} s; the RTDE "
                        "connection is open but silent)", retry=True)
 
