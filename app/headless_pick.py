@@ -319,6 +319,8 @@ def run_cycles(cell: HeadlessCell, model, *, cycles: int, seed: int, place_mm=No
             sim.control("home")  # set-up after a failed cycle, not a robot command
         sim.control("scene", seed=scene_seed)
         before = _object(sim.truth(), model.name)
+        # a link lost in the last cycle reconnects first (an operator waits for green too)
+        wait_until(cell.app, lambda: cell.robot.state == cell.gripper.state == "connected", 15.0)
         res = cell.run_cycle(model, place_mm=place)
         if run_log is not None:
             run_log.append(res.to_row())
