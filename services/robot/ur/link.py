@@ -60,7 +60,7 @@ from services.settings import RobotSettings
 
 __all__ = ["URRobotLink", "SILENCE_S"]
 
-SILENCE_S = 1.0  # a loaded console or controller host can stall for half a second
+SILENCE_S = 1.5  # a loaded console or controller host can stall for a second
 _ENDED_SAMPLES = 3          # stopped samples before "the program ended without DONE"
 _STATE_EMIT_S = 0.1         # ur_state at most this often (and on every mode change)
 _TAG_SPAN = 2**31 - 2
