@@ -251,19 +251,25 @@ class RobotLink(DeviceLink):
         """
         cid = self._new_id()
         cmd = PendingCommand(cid, "MOVEL")
+        pose = self._checked_target(cmd, pose, speed_mm_s)
+        if pose is None:
+            return cmd
+        cmd.payload = {"target": pose}
+        return self._send(cmd, rp.MoveL(cid, pose, float(speed_mm_s)))
+
+    def _checked_target(self, cmd: PendingCommand, pose, speed_mm_s: float) -> Pose | None:
+        """``pose`` as a Pose if the workspace and speed limits allow it; else None, with
+        ``cmd`` failed (soon) and the refusal logged: nothing is written for it."""
         s = self.settings
         try:
             check_target(pose, speed_mm_s, workspace_min=s.workspace_min_mm,
                          workspace_max=s.workspace_max_mm, max_speed=s.max_speed_mm_s)
-            if not isinstance(pose, Pose):
-                pose = Pose(*pose)
+            return pose if isinstance(pose, Pose) else Pose(*pose)
         except (UnsafeTarget, ValueError, TypeError) as exc:
             reason = f"unsafe target refused, nothing sent: {exc}"
-            self.log.emit("error", f"robot: MOVEL #{cid} {reason}")
+            self.log.emit("error", f"robot: {cmd.kind} #{cmd.id} {reason}")
             cmd.fail_soon(reason)
-            return cmd
-        cmd.payload = {"target": pose}
-        return self._send(cmd, rp.MoveL(cid, pose, float(speed_mm_s)))
+            return None
 
     def get_pose(self) -> PendingCommand:
         """Read the flange pose: ``done(Pose)``; every pose also goes to ``pose_received``."""

@@ -217,7 +217,6 @@ class URController:
             self.ports = {"rtde": self._port_wanted, "secondary": 0, "dashboard": 0}
         self._listeners: dict[str, _Listener] = {}
         self._muted = threading.Event()
-        self._quit = threading.Event()
         self._t_start = time.monotonic()
         # controller state, under cell.lock
         self.robot_mode = RUNNING
@@ -294,7 +293,6 @@ class URController:
         log.info("ur controller down")
 
     def stop(self) -> None:
-        self._quit.set()
         self.take_down()
         if self._mode_timer is not None:
             self._mode_timer.cancel()
@@ -564,12 +562,10 @@ class URController:
                 elif isinstance(msg, rtde.GetControllerVersion):
                     client.send(rtde.encode(rtde.ControllerVersion(*VERSION)))
                 elif isinstance(msg, rtde.SetupOutputs):
-                    recipe, ok = self._setup(msg)
-                    client.send(rtde.encode(rtde.OutputSetup(recipe.id, recipe.types)))
-                    if ok:
-                        period = 1.0 / min(msg.frequency, MAX_RTDE_HZ)
-                    else:
-                        recipe = None
+                    reply, recipe = self._setup(msg)
+                    client.send(rtde.encode(reply))
+                    if recipe is not None:
+                        period = 1.0 / msg.frequency
                 elif isinstance(msg, rtde.Start):
                     streaming = recipe is not None
                     client.send(rtde.encode(rtde.StartReply(streaming)))
@@ -585,18 +581,18 @@ class URController:
                         return
                 next_at = max(next_at + period, time.monotonic() - period)
 
-    def _setup(self, msg: rtde.SetupOutputs) -> tuple[rtde.Recipe, bool]:
+    def _setup(self, msg: rtde.SetupOutputs) -> tuple[rtde.OutputSetup, rtde.Recipe | None]:
+        """The reply to an output setup, and the recipe (None when it cannot be served:
+        a name not offered, or a rate above the controller's)."""
         types = tuple("NOT_FOUND" if n in _UNMODELLED else rtde.VARIABLE_TYPES.get(n, "NOT_FOUND")
                       for n in msg.names)
         self._recipes = self._recipes % 255 + 1
-        ok = "NOT_FOUND" not in types and msg.frequency <= MAX_RTDE_HZ
-        if not ok:
+        if "NOT_FOUND" in types or msg.frequency > MAX_RTDE_HZ:
             missing = [n for n, t in zip(msg.names, types, strict=True) if t == "NOT_FOUND"]
             log.warning("ur rtde: output setup refused (not found: %s; %g Hz)", missing,
                         msg.frequency)
-            # a refused recipe is reported with its types and no usable id
-            return _RefusedRecipe(0, msg.names, types), False
-        return rtde.Recipe(self._recipes, msg.names, types), True
+            return rtde.OutputSetup(0, types), None
+        return rtde.OutputSetup(self._recipes, types), rtde.Recipe(self._recipes, msg.names, types)
 
     # --- secondary interface -----------------------------------------------------------
 
@@ -732,13 +728,6 @@ class URController:
             self._end_program("stopped from the Dashboard")
             return "Stopped"
         return f"could not understand: '{cmd}'"
-
-
-class _RefusedRecipe(rtde.Recipe):
-    """The types of a refused output setup (``NOT_FOUND`` among them), for the reply."""
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "_fmt", ">")
 
 
 def _ur_matrix(values) -> np.ndarray:

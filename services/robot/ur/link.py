@@ -44,9 +44,9 @@ from PySide6 import QtCore, QtNetwork
 from services.commands import PENDING, PendingCommand
 from services.geometry import Pose
 from services.robot import link as line_link
-from services.robot.safety import UnsafeTarget, check_target
 from services.robot.ur import rtde
 from services.robot.ur import script as us
+from services.robot.ur.dashboard import COMMANDS
 from services.robot.ur.dashboard_link import DashboardLink
 from services.robot.ur.state import (
     OPTIONAL,
@@ -454,13 +454,9 @@ class URRobotLink(line_link.RobotLink):
         cid = self._new_id()
         cmd = PendingCommand(cid, "MOVEL")
         s = self.settings
-        try:
-            check_target(pose, speed_mm_s, workspace_min=s.workspace_min_mm,
-                         workspace_max=s.workspace_max_mm, max_speed=s.max_speed_mm_s)
-            if not isinstance(pose, Pose):
-                pose = Pose(*pose)
-        except (UnsafeTarget, ValueError, TypeError) as exc:
-            return self._refuse(cmd, f"unsafe target refused, nothing sent: {exc}")
+        pose = self._checked_target(cmd, pose, speed_mm_s)
+        if pose is None:
+            return cmd
         if self._motion is not None:
             return self._refuse(cmd, f"refused, nothing sent: motion #{self._motion.id} is "
                                      "still running")
@@ -586,8 +582,6 @@ class URRobotLink(line_link.RobotLink):
         """Send one Dashboard action (``power_on``, ``brake_release``,
         ``unlock_protective_stop``, ``close_safety_popup``, ``close_popup``, ...); the
         reply, or the refusal quoted, goes to the log."""
-        from services.robot.ur.dashboard import COMMANDS
-
         words = COMMANDS[action][0] if action in COMMANDS else action
         cmd = self.dashboard.request(action)
         cmd.done.connect(lambda rep: self.log.emit("info", f"robot: Dashboard {words!r}: "
