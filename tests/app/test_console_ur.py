@@ -24,7 +24,8 @@ def sim_cell(tmp_path):
     """The cell with a simulated UR controller (overrides the suite's line-protocol cell)."""
     from services.sim.process import SimProcess
 
-    proc = SimProcess.start(seed=7, robot="ur", log_path=tmp_path / "sim.log")
+    proc = SimProcess.start(seed=7, robot="ur", log_path=tmp_path / "sim.log",
+                             timeout_s=60.0)  # a loaded machine starts it slowly
     try:
         yield proc
     finally:

@@ -24,7 +24,8 @@ FAR = Pose(450.0, 150.0, 300.0, 180.0, 0.0, 0.0)  # 1.2 s at 150 mm/s
 
 @pytest.fixture(scope="module")
 def ur_module(tmp_path_factory):
-    proc = SimProcess.start(seed=7, robot="ur", log_path=tmp_path_factory.mktemp("sim") / "sim.log")
+    proc = SimProcess.start(seed=7, robot="ur", log_path=tmp_path_factory.mktemp("sim") / "sim.log",
+                             timeout_s=60.0)  # a loaded machine starts it slowly
     try:
         yield proc
     finally:

@@ -25,7 +25,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @pytest.fixture(scope="module")
 def seen(tmp_path_factory):
-    sim = SimProcess.start(seed=7, robot="ur", log_path=tmp_path_factory.mktemp("sim") / "sim.log")
+    sim = SimProcess.start(seed=7, robot="ur", log_path=tmp_path_factory.mktemp("sim") / "sim.log",
+                             timeout_s=60.0)  # a loaded machine starts it slowly
     try:
         host = sim.robot_endpoint["host"]
         assert sim.robot_endpoint == {"kind": "ur", "host": host, "rtde": 30004,

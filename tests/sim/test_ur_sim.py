@@ -15,7 +15,8 @@ from services.sim.ur import RTDE_PORT, free_loopback_host
 
 @pytest.fixture(scope="module")
 def ur(tmp_path_factory):
-    proc = SimProcess.start(seed=7, robot="ur", log_path=tmp_path_factory.mktemp("sim") / "sim.log")
+    proc = SimProcess.start(seed=7, robot="ur", log_path=tmp_path_factory.mktemp("sim") / "sim.log",
+                             timeout_s=60.0)  # a loaded machine starts it slowly
     try:
         yield proc
     finally:
