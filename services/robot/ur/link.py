@@ -387,6 +387,7 @@ class URRobotLink(line_link.RobotLink):
             self._last_pose_emit = now
             self.pose_received.emit(st.pose)
         if not self._tcp_set and self.secondary_connected and not st.playing \
+                and self._motion is None and not self._stops \
                 and motion_problem(st) is None and self.remote_control is not False:
             self._tcp_set = True
             self._secondary.write(us.tcp_program())
@@ -467,6 +468,7 @@ class URRobotLink(line_link.RobotLink):
                                    accel_mm_s2=s.ur_acceleration_mm_s2)
         if not self._send_program(cmd, program):
             return cmd
+        self._tcp_set = True  # the program sets it; a TCP program now would replace it
         cmd.payload = {"target": pose, "tag": tag, "ended": 0}
         self._track(cmd, s.command_timeout_s, self._motion_timed_out)
         self._motion = cmd
