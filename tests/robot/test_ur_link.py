@@ -205,11 +205,12 @@ def test_garbage_on_rtde_is_a_typed_error_and_the_link_carries_on(qtbot, make_ur
     problems = []
     link.protocol_error.connect(problems.append)
     _up(qtbot, link, ur_sim)
-    cmd = link.move_linear(Pose(450.0, 60.0, 380.0, 180.0, 0.0, 0.0), 150.0)
+    cmd = link.move_linear(FAR, 150.0)
     qtbot.waitUntil(lambda: cmd.state == "accepted", timeout=3000)
     ur_sim.control("ur_inject_rtde", hex="de ad be ef 00 01 ff 55 13 37 " * 5)
+    qtbot.waitUntil(lambda: bool(problems), timeout=3000)
+    assert "RTDE bytes from the controller skipped: 50 bytes" in problems[0]
     _finish(qtbot, cmd)
-    assert problems and "RTDE bytes from the controller skipped" in problems[0]
     assert cmd.state == "done", cmd.reason  # resynchronised: the motion went on
     assert link.state == "connected"
 
