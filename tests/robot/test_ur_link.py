@@ -137,7 +137,7 @@ def test_rtde_dropped_mid_motion_fails_within_a_second_and_is_never_resent(
 
 def test_a_protective_stop_fails_the_motion_and_the_dashboard_unlocks_it(
         qtbot, make_ur_link, ur_sim):
-    ur_sim.control("ur_state", protective_lock_s=0.8)
+    ur_sim.control("ur_state", protective_lock_s=2.5)
     link = make_ur_link()
     logs = []
     link.log.connect(lambda level, msg: logs.append((level, msg)))
@@ -154,7 +154,7 @@ def test_a_protective_stop_fails_the_motion_and_the_dashboard_unlocks_it(
     assert early.state == "failed" and "Cannot unlock protective stop until" in early.reason
     assert any(level == "error" and "\u201cCannot unlock protective stop" in m
                for level, m in logs)
-    qtbot.wait(900)
+    qtbot.wait(2600)
     unlock = _finish(qtbot, link.dashboard_command("unlock_protective_stop"))
     assert unlock.state == "done", unlock.reason
     qtbot.waitUntil(lambda: link.state_now.safety_mode == 1, timeout=2000)

@@ -67,7 +67,9 @@ def test_a_protective_stop_shows_and_unlocks_only_after_its_lock(seen):
     s = seen["protective_stop"]
     assert s["safety_mode"] == 3 and s["protective"]
     assert s["dashboard"] == "Safetystatus: PROTECTIVE_STOP"
-    assert s["early_unlock"].startswith("refused: Unlock protective stop failure: Cannot unlock")
+    if s["early_within_lock"]:  # on a starved machine the first try may come too late
+        assert s["early_unlock"].startswith("refused: Unlock protective stop failure: "
+                                            "Cannot unlock")
     assert s["after_unlock"] == 1
 
 

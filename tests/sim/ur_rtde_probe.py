@@ -28,6 +28,14 @@ def control(address, cmd, **kw):
     return json.loads(buf)
 
 
+def wait_for(read, want, timeout_s=10.0):
+    """Poll ``read()`` until it gives ``want`` or the time is up; the last value read."""
+    end = time.monotonic() + timeout_s
+    while (v := read()) != want and time.monotonic() < end:
+        time.sleep(0.02)
+    return v
+
+
 def out(step, **kw):
     print(json.dumps(dict(kw, step=step)), flush=True)
 
@@ -36,7 +44,7 @@ def main(host: str, ctl_host: str, ctl_port: int) -> None:
     ctl = (ctl_host, ctl_port)
     control(ctl, "teleport", pose=[420.0, -60.0, 350.0, 170.0, 10.0, 30.0])
     r = rtde_receive.RTDEReceiveInterface(host, 125.0, VARIABLES)
-    time.sleep(0.3)
+    wait_for(lambda: round(r.getActualTCPPose()[0], 3), 0.42)
     out("pose", rtde=list(r.getActualTCPPose()), truth=control(ctl, "truth")["flange"],
         robot_mode=r.getRobotMode(), safety_mode=r.getSafetyMode(),
         runtime_state=r.getRuntimeState())
@@ -46,41 +54,39 @@ def main(host: str, ctl_host: str, ctl_port: int) -> None:
     out("dashboard", connected=d.isConnected(), robotmode=d.robotmode(),
         remote=d.isInRemoteControl(), version=d.polyscopeVersion())
 
-    control(ctl, "ur_state", protective_lock_s=0.4)
+    control(ctl, "ur_state", protective_lock_s=3.0)
     control(ctl, "ur_fault", fault="protective_stop")
-    time.sleep(0.1)
-    seen = {"safety_mode": r.getSafetyMode(), "protective": r.isProtectiveStopped(),
+    t_stop = time.monotonic()
+    seen = {"safety_mode": wait_for(r.getSafetyMode, 3), "protective": r.isProtectiveStopped(),
             "dashboard": d.safetystatus()}
     try:
         d.unlockProtectiveStop()
         seen["early_unlock"] = "accepted"
     except Exception as exc:  # ur_rtde raises on a refusal
         seen["early_unlock"] = f"refused: {exc}"
-    time.sleep(0.5)
+    seen["early_within_lock"] = time.monotonic() - t_stop < 3.0
+    time.sleep(max(0.0, 3.2 - (time.monotonic() - t_stop)))
     d.unlockProtectiveStop()
-    time.sleep(0.1)
-    seen["after_unlock"] = r.getSafetyMode()
+    seen["after_unlock"] = wait_for(r.getSafetyMode, 1)
     out("protective_stop", **seen)
 
     control(ctl, "ur_fault", fault="emergency_stop")
-    time.sleep(0.1)
-    seen = {"safety_mode": r.getSafetyMode(), "robot_mode": r.getRobotMode(),
+    seen = {"safety_mode": wait_for(r.getSafetyMode, 7), "robot_mode": wait_for(r.getRobotMode, 3),
             "estopped": r.isEmergencyStopped(), "dashboard": d.safetystatus()}
     control(ctl, "ur_fault", fault="release_emergency_stop")
     d.closeSafetyPopup()
     d.powerOn()
-    time.sleep(0.5)
-    seen["after_power_on"] = d.robotmode()
+    seen["after_power_on"] = wait_for(d.robotmode, "Robotmode: IDLE")
     d.brakeRelease()
-    time.sleep(0.5)
+    wait_for(r.getRobotMode, 7)
     seen["after_brake_release"] = [d.robotmode(), r.getRobotMode(), r.getSafetyMode()]
     out("emergency_stop", **seen)
 
     d.powerOff()
-    time.sleep(0.1)
+    wait_for(r.getRobotMode, 3)
     seen = {"after_power_off": [d.robotmode(), r.getRobotMode()]}
     d.brakeRelease()  # from POWER_OFF: powers on, then releases the brakes
-    time.sleep(0.9)
+    wait_for(r.getRobotMode, 7)
     seen["after_brake_release"] = [d.robotmode(), r.getRobotMode()]
     control(ctl, "ur_state", remote=False)
     seen["remote_after_local"] = d.isInRemoteControl()
