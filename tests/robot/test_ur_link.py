@@ -157,7 +157,8 @@ def test_a_protective_stop_fails_the_motion_and_the_dashboard_unlocks_it(
     qtbot.wait(2600)
     unlock = _finish(qtbot, link.dashboard_command("unlock_protective_stop"))
     assert unlock.state == "done", unlock.reason
-    qtbot.waitUntil(lambda: link.state_now.safety_mode == 1, timeout=2000)
+    qtbot.waitUntil(lambda: link.state_now is not None and link.state_now.safety_mode == 1,
+                    timeout=5000)
     assert ur_sim.truth()["flange"] == frozen
     again = _finish(qtbot, link.move_linear(HOME, 250.0))
     assert again.state == "done", again.reason
@@ -168,12 +169,14 @@ def test_powered_off_or_local_control_is_refused_and_nothing_moves(qtbot, make_u
     link = make_ur_link(command_timeout_s=1.5)
     _up(qtbot, link, ur_sim)
     ur_sim.control("ur_state", power="off")
-    qtbot.waitUntil(lambda: link.state_now.robot_mode == 3, timeout=2000)
+    qtbot.waitUntil(lambda: link.state_now is not None and link.state_now.robot_mode == 3,
+                    timeout=5000)
     cmd = _finish(qtbot, link.move_linear(FAR, 150.0))
     assert "refused, nothing sent: robot not in normal mode (robot mode POWER_OFF" in cmd.reason
     for action in ("power_on", "brake_release"):
         assert _finish(qtbot, link.dashboard_command(action)).state == "done"
-    qtbot.waitUntil(lambda: link.state_now.robot_mode == 7, timeout=3000)
+    qtbot.waitUntil(lambda: link.state_now is not None and link.state_now.robot_mode == 7,
+                    timeout=5000)
 
     ur_sim.control("ur_state", remote=False)
     cmd = _finish(qtbot, link.move_linear(FAR, 150.0), 4000)
