@@ -85,12 +85,18 @@ def test_a_protective_stop_mid_pick_is_shown_unlocked_from_the_panel_and_the_nex
     button = c.pick.panel.pick_buttons[MODEL]
     seq, panel = c.pick.sequence, c.ur.panel
 
+    injected = []
+
+    def on_step(name: str) -> None:  # a protective stop 0.1 s into the approach motion
+        if name == "approach" and not injected:
+            injected.append(name)
+            QtCore.QTimer.singleShot(100, lambda: sim_cell.control("ur_fault",
+                                                                  fault="protective_stop"))
+    seq.step_started.connect(on_step)
     qtbot.waitUntil(button.isEnabled, timeout=5000)
     qtbot.mouseClick(button, LEFT)
-    qtbot.waitUntil(lambda: (seq.step == "approach" and sim_cell.truth()["moving"])
-                    or not seq.running, timeout=20000)
-    assert seq.running, c.pick.panel.status_label.text()
-    sim_cell.control("ur_fault", fault="protective_stop")
+    qtbot.waitUntil(lambda: bool(injected) or not seq.running, timeout=30000)
+    assert injected, c.pick.panel.status_label.text()
     qtbot.waitUntil(lambda: "protective stop" in c.pick.panel.status_label.text(), timeout=2000)
     qtbot.waitUntil(lambda: panel.labels["safety"].text() == "protective stop", timeout=2000)
     assert panel.buttons["unlock_protective_stop"].isEnabled()
