@@ -319,6 +319,12 @@ class URRobotLink(line_link.RobotLink):
             self._secondary.write(us.stop_program(self._tag(self._new_id())))
             self._secondary.flush()
 
+    @QtCore.Slot(QtNetwork.QAbstractSocket.SocketError)
+    def _on_socket_error(self, error) -> None:
+        if error == QtNetwork.QAbstractSocket.SocketError.SocketTimeoutError:
+            return  # the silence check's waitForReadyRead(0) found nothing: no error
+        super()._on_socket_error(error)
+
     def _no_handshake_reason(self) -> str:
         return (f"{self._where()} accepted the connection, but no RTDE set-up answer came "
                 f"within {self.settings.command_timeout_s:g} s (step: {self._setup_step})")
@@ -332,6 +338,8 @@ class URRobotLink(line_link.RobotLink):
             return
         limit = max(SILENCE_S, 10.0 / self._frequency())
         quiet = time.monotonic() - self._last_data
+        if quiet > limit and self._sock.waitForReadyRead(0):
+            quiet = time.monotonic() - self._last_data  # it was this thread that was busy
         if quiet <= limit:
             self._suspect = False
         elif self._sock.bytesAvailable() or not self._suspect:
