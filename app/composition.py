@@ -25,6 +25,7 @@ from PySide6 import QtCore
 from app.calibration_wiring import attach_calibration
 from app.pick_wiring import attach_pick
 from app.remote_wiring import attach_remote
+from app.ur_wiring import attach_ur
 from app.vision_wiring import attach_vision
 from services.about import device_lines, versions
 from services.camera.worker import start_capture, stop_capture
@@ -103,6 +104,7 @@ class Console(QtCore.QObject):
         self.pick = attach_pick(self)
         self.calibration = attach_calibration(self)
         self.remote = attach_remote(self)
+        self.ur = attach_ur(self)
 
         # [Esc] stops like the STOP button, from any window; [About]; the window's layout
         self.stop_key = StopKey(parent=self)
@@ -156,6 +158,8 @@ class Console(QtCore.QObject):
         if self.remote is not None:
             self.remote.shutdown()
         self.calibration.shutdown()
+        if self.ur is not None:
+            self.ur.shutdown()
         self.pick.shutdown()
         self.vision.shutdown()
         if self._capture is not None:

@@ -268,6 +268,9 @@ def run_cycles(cell: HeadlessCell, model, *, cycles: int, seed: int, place_mm=No
             home_for_setup(sim, s)
             sim.control("scene", seed=scene_seed, layout=layout)
             before = _object(sim.truth(), model.name)
+            # a link lost in the last cycle reconnects first (an operator waits for green too)
+            wait_until(cell.app, lambda: cell.robot.state == cell.gripper.state == "connected",
+                       15.0)
             if progress is not None:
                 progress.start_item()
             res = cell.run_cycle(model, place_mm=place, slot=slot, place_pattern=pattern.key)
