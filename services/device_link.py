@@ -241,15 +241,22 @@ class DeviceLink(QtCore.QObject):
         self._io.flush()
         return cmd
 
-    def _track(self, cmd: PendingCommand) -> None:
+    def _track(self, cmd: PendingCommand, timeout_s: float | None = None,
+               on_timeout: Callable[[PendingCommand], object] | None = None) -> None:
         """Put ``cmd`` in flight: in the table, its reply time running (``_send`` does
-        this; a command made of several requests tracks itself with it)."""
+        this; a command made of several requests, or sent on another channel, tracks
+        itself with it). ``timeout_s`` defaults to the settings' command timeout,
+        ``on_timeout`` to the shared :meth:`_timed_out`."""
         self._pending.add(cmd)
         # a weak reference: the timer belongs to the command, a strong one would be a
         # cycle through C++ that Python's collector cannot see
         ref = weakref.ref(cmd)
-        cmd.timer.timeout.connect(lambda: self._timed_out(ref()))
-        cmd.timer.start(round(self.settings.command_timeout_s * 1000))
+        if on_timeout is None:
+            cmd.timer.timeout.connect(lambda: self._timed_out(ref()))
+        else:
+            cmd.timer.timeout.connect(lambda: (c := ref()) is not None and on_timeout(c))
+        limit = self.settings.command_timeout_s if timeout_s is None else timeout_s
+        cmd.timer.start(round(limit * 1000))
 
     def _finish(self, cmd: PendingCommand, result: object) -> None:
         self._pending.release(cmd)

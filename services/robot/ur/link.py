@@ -37,7 +37,6 @@ from __future__ import annotations
 import collections
 import random
 import time
-import weakref
 
 from PySide6 import QtCore, QtNetwork
 
@@ -438,12 +437,6 @@ class URRobotLink(line_link.RobotLink):
         if not self.secondary_connected:
             return f"the secondary interface {self._secondary_where()} is not connected"
         return None
-
-    def _track(self, cmd: PendingCommand, timeout_s: float, on_timeout) -> None:
-        self._pending.add(cmd)
-        ref = weakref.ref(cmd)
-        cmd.timer.timeout.connect(lambda: (c := ref()) is not None and on_timeout(c))
-        cmd.timer.start(round(timeout_s * 1000))
 
     def _send_program(self, cmd: PendingCommand, program: bytes) -> bool:
         if self._state != "connected":
