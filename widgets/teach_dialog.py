@@ -13,6 +13,8 @@ new crop replaces the model's (its thresholds and grip force are kept).
 
 from __future__ import annotations
 
+import atexit
+
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
@@ -39,6 +41,17 @@ __all__ = ["TeachDialog", "SelfTestThread"]
 _RUNNING: set = set()  # self-test threads alive (kept referenced until they end)
 
 
+@atexit.register
+def _stop_running_self_tests() -> None:
+    """A self-test still running when the process exits is stopped and waited for: Qt
+    aborts the process when a running QThread is destroyed (a dialog dropped without
+    closing left one behind, and the test run ended 'Aborted')."""
+    for t in list(_RUNNING):
+        t.requestInterruption()
+        t.wait()
+    _RUNNING.clear()
+
+
 class SelfTestThread(QtCore.QThread):
     """Runs the findability self-test (services.vision.findability) off the GUI thread."""
 
@@ -49,6 +62,7 @@ class SelfTestThread(QtCore.QThread):
     def __init__(self, model: Model, image: np.ndarray, roi, detector: DetectorSettings,
                  parent: QtCore.QObject | None = None) -> None:
         super().__init__(parent)
+        self.setObjectName("findability self-test")
         self._args = (model, image, roi, detector)
 
     def run(self) -> None:
