@@ -99,7 +99,11 @@ def frames(n: int, *, plain_blocks: bool = False):
 
 def plain_block_model(detector: DetectorSettings):
     """The plain block taught as benchmarks/light.py teaches it (the shape method)."""
-    from benchmarks.light import teaching_scene
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as a script, not -m
+    from light import teaching_scene
 
     intr, t_cam = default_intrinsics(), home_camera_pose()
     frame, roi = teaching_scene("plain_block", Renderer(intr, noise_sigma=2.0, rng=0), intr,
