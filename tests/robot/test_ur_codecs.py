@@ -88,8 +88,16 @@ def test_garbage_gives_typed_errors_only(data):
         assert "bytes" in str(exc)
 
 
+# Garbage holding a packet type byte can form a plausible header whose length swallows the
+# packets after it (hypothesis found b"\x01\x00M": a 256-byte text message): no framer
+# of a length-prefixed protocol can tell that from a real one. The property is for
+# garbage that cannot start a packet.
+_NOT_A_TYPE = st.integers(0, 255).filter(lambda v: v not in b"VvMUIOSP")
+
+
 @settings(max_examples=60, deadline=None)
-@given(st.binary(min_size=1, max_size=60), st.lists(st.integers(1, 40), max_size=8))
+@given(st.lists(_NOT_A_TYPE, min_size=1, max_size=60).map(bytes),
+       st.lists(st.integers(1, 40), max_size=8))
 def test_the_framer_resynchronises_after_garbage(garbage, cuts):
     recipe = rtde.Recipe(1, ("timestamp", "robot_mode"), ("DOUBLE", "INT32"))
     good = [rtde.encode_data(recipe, {"timestamp": float(i), "robot_mode": 7}) for i in range(4)]
